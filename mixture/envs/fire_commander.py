@@ -1,0 +1,150 @@
+"""FireCommander (SPEC §2.4): perception agents find a spreading wildfire, action agents douse it.
+
+The fire is the simplified FARSITE front model of the original: each initial fire is a continuous
+*front* particle that drifts every step by ``C(R, U) * (sin Θ, cos Θ)`` and sets the cell it lands in on
+fire (truncation to cells, clipping to the grid). Burning cells never burn out. Dousing a cell removes it
+from the burning set and deletes every front in it. Wind (mean speed ``U(0,1)*N/5``, mean direction
+``U(0, 2π)``, then ``N`` speeds ``~Normal(mean, 2)`` and ``N`` directions ``~Normal(mean, 2)``) and the
+per-cell spread rates ``U[1e-15, 7)`` are drawn at reset from the env's own seeded stream (the original
+drew the wind means from numpy's global RNG, SPEC §1.4 — fixed here so that ``seed`` reproduces FC).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torchrl.data import Unbounded
+
+from .grid import SPECIAL, GridEnv
+
+FIRE_REWARD = -0.1
+SOURCE_BONUS = 10.0
+MAX_FUEL = 7.0
+
+
+class FireCommanderEnv(GridEnv):
+    """Batched FireCommander.
+
+    Groups ``perception`` (observation ``[pos(2), vision(4*(2v+1)^2)]``, channels: perception agents,
+    action agents, burning cells, boundary; actions 0-3 move, 4 stay) and ``action`` (observation ``pos``;
+    actions 0-3 move, 4 stay, 5 extinguish). Step order: perception agents move, action agents move or
+    douse the cell they stand on (a cell set on fire by this step's spread can be doused only next step),
+    then the fire spreads. Success: no burning cell is left after the spread.
+
+    Env reward (MARL baseline): every agent ``-0.1 * |burning cells before the step|``; an action agent that
+    deletes a front gets +10, and every perception agent gets +10 when any front is deleted.
+    Extra outputs: ``"num_extinguished"`` ``[B, 1]`` (cells doused this episode) and ``"num_burning"``.
+    """
+
+    target_name = "fire"
+    target_glyph = "*"
+    target_color = (230, 50, 30)
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        B, F, N, dev = self.num_envs, self.config.n_targets, self.N, self.device
+        self.fx = torch.zeros(B, F, device=dev)
+        self.fy = torch.zeros(B, F, device=dev)
+        self.alive = torch.zeros(B, F, dtype=torch.bool, device=dev)
+        self.spread = torch.zeros(B, N * N, device=dev)
+        self.wind_speed = torch.zeros(B, N, device=dev)
+        self.wind_dir = torch.zeros(B, N, device=dev)
+        self.num_extinguished = torch.zeros(B, dtype=torch.long, device=dev)
+        s, e = self.slices["action"]
+        n = e - s
+        self._earlier = torch.ones(n, n, dtype=torch.bool, device=dev).tril(-1)  # [j, k]: k < j
+
+    def _extra_specs(self) -> dict:
+        B, dev = self.num_envs, self.device
+        return {"num_extinguished": Unbounded((B, 1), dtype=torch.long, device=dev),
+                "num_burning": Unbounded((B, 1), dtype=torch.long, device=dev)}
+
+    def _extra_obs(self) -> dict:
+        return {"num_extinguished": self.num_extinguished.unsqueeze(-1).clone(),
+                "num_burning": self.target.sum(-1, keepdim=True)}
+
+    # ------------------------------------------------------------------ reset
+    def _reset_envs(self, idx: torch.Tensor) -> None:
+        fires = self._place(idx, self.config.n_targets)
+        self.target[idx] = False
+        self.target[idx.unsqueeze(-1), fires] = True
+        self.fx[idx] = (fires % self.N).float()
+        self.fy[idx] = (fires // self.N).float()
+        self.alive[idx] = True
+        self.num_extinguished[idx] = 0
+        self._reset_fire_model(idx)
+
+    def _reset_fire_model(self, idx: torch.Tensor) -> None:
+        N = self.N
+        self.spread[idx] = 1e-15 + self.rng.uniform(idx, N * N) * (MAX_FUEL - 1e-15)
+        means = self.rng.uniform(idx, 2)
+        self.wind_speed[idx] = means[:, :1] * (N / 5) + 2.0 * self.rng.normal(idx, N)
+        self.wind_dir[idx] = means[:, 1:] * (2 * math.pi) + 2.0 * self.rng.normal(idx, N)
+
+    # ------------------------------------------------------------------ step
+    def front_cells(self) -> torch.Tensor:
+        """Cell ``int(y)*N + int(x)`` of every front, ``[B, F]``."""
+        return self.fy.long() * self.N + self.fx.long()
+
+    def _apply(self, actions: torch.Tensor) -> torch.Tensor:
+        B, N = self.num_envs, self.N
+        burning_before = self.target.sum(-1, keepdim=True).float()
+        # Perception agents move.
+        ps, pe = self.slices["perception"]
+        nx, ny, inside = self._moved(actions[:, ps:pe], self.x[:, ps:pe], self.y[:, ps:pe])
+        self.x[:, ps:pe] = torch.where(inside, nx, self.x[:, ps:pe])
+        self.y[:, ps:pe] = torch.where(inside, ny, self.y[:, ps:pe])
+        # Action agents douse the cell they stand on (action 5) or move.
+        s, e = self.slices["action"]
+        a, x, y = actions[:, s:e], self.x[:, s:e], self.y[:, s:e]
+        cell = y * N + x
+        douse = (a == SPECIAL) & self.target.gather(1, cell)
+        same = cell.unsqueeze(-1) == cell.unsqueeze(-2)  # [B, j, k]
+        first = douse & ~(same & douse.unsqueeze(1) & self._earlier).any(-1)  # earlier agent doused it
+        doused = torch.zeros(B, N * N, device=self.device).scatter_add_(1, cell, douse.float()) > 0
+        fcell = self.front_cells()
+        killed = self.alive & doused.gather(1, fcell)
+        deleted = first & (
+            (fcell.unsqueeze(1) == cell.unsqueeze(-1)) & killed.unsqueeze(1)
+        ).any(-1)  # [B, n_action]: this agent deleted a front
+        self.target &= ~doused
+        self.alive &= ~killed
+        self.num_extinguished += first.sum(-1)
+        nx, ny, inside = self._moved(a, x, y)
+        self.x[:, s:e] = torch.where(inside, nx, x)
+        self.y[:, s:e] = torch.where(inside, ny, y)
+        self._propagate(None)
+        # Rewards.
+        rewards = burning_before.expand(B, self.n_agents) * FIRE_REWARD
+        bonus = torch.zeros_like(rewards)
+        bonus[:, s:e] = deleted.float() * SOURCE_BONUS
+        bonus[:, ps:pe] = deleted.any(-1, keepdim=True).float() * SOURCE_BONUS
+        return rewards + bonus
+
+    def _propagate(self, idx: torch.Tensor | None) -> None:
+        """Move every live front of envs ``idx`` (all when ``None``) one step and ignite its cell."""
+        N = self.N
+        sel = slice(None) if idx is None else idx
+        fx, fy, alive = self.fx[sel], self.fy[sel], self.alive[sel]
+        F = fx.shape[1]
+        rate = self.spread[sel].gather(1, torch.round(fy).long() * N + torch.round(fx).long())
+        k = self.rng.randint(idx, 2 * F, N)
+        speed = self.wind_speed[sel].gather(1, k[:, :F])
+        theta = self.wind_dir[sel].gather(1, k[:, F:])
+        lb = 0.936 * torch.exp(0.2566 * speed) + 0.461 * torch.exp(-0.1548 * speed) - 0.397
+        root = torch.sqrt(torch.abs(lb * lb - 1.0))
+        hb = (lb + root) / (lb - root)
+        c = 0.5 * (rate - rate / hb)
+        fx = torch.where(alive, (fx + c * torch.sin(theta)).clamp(0, N - 1), fx)
+        fy = torch.where(alive, (fy + c * torch.cos(theta)).clamp(0, N - 1), fy)
+        self.fx[sel], self.fy[sel] = fx, fy
+        self._ignite(sel, fy.long() * N + fx.long(), alive)
+
+    def _ignite(self, sel, cells: torch.Tensor, alive: torch.Tensor) -> None:
+        lit = torch.zeros(cells.shape[0], self.N * self.N, device=self.device)
+        lit.scatter_add_(1, cells, alive.float())
+        self.target[sel] = self.target[sel] | (lit > 0)
+
+    def _success(self) -> torch.Tensor:
+        return ~self.target.any(-1)

@@ -1,0 +1,385 @@
+"""The batched grid world shared by every environment of the paper.
+
+:class:`GridEnv` is a :class:`torchrl.envs.EnvBase` with ``batch_size=[num_envs]`` and one sub-Composite
+per agent class (SPEC §2.1). It owns what all four environments share: distinct uniform placement,
+moves that stay on the grid, FOV crops with a boundary channel, the optional one-step-delayed
+communication channel (SPEC §3), team done flags, rendering and per-env seeding. Subclasses implement
+the targets (prey or fire) and the class-specific step.
+
+Internal state, every tensor batched over envs (``B = num_envs``, ``A`` = all agents in env order):
+
+* ``x``, ``y`` ``[B, A]`` int64 agent cells; ``t`` ``[B]`` steps taken; ``won`` ``[B]`` bool;
+* ``target`` ``[B, N*N]`` bool (prey cells or burning cells), row-major ``y*N + x``;
+* ``messages`` ``[B, A]`` int64 (with ``comm_size``).
+
+Every step is pure torch over all envs and agents: there is no Python loop over envs or agents.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from .presets import SENSING_GROUPS, EnvConfig
+from .rng import StreamRNG
+
+#: Per action id: (dx, dy). 0 up, 1 right, 2 down, 3 left, 4 stay, 5 capture / extinguish.
+ACTION_DX = (0, 1, 0, -1, 0, 0)
+ACTION_DY = (-1, 0, 1, 0, 0, 0)
+STAY, SPECIAL = 4, 5
+
+
+class GridEnv(EnvBase):
+    """Base class of the batched grid worlds. See the module docstring for the state layout.
+
+    Args:
+        config: the resolved :class:`~mixture.envs.presets.EnvConfig`.
+        num_envs: number of episodes simulated together (the env's batch size).
+        device: torch device of every tensor.
+        seed: env ``i`` uses the random stream ``seed + i``; ``None`` draws a seed from torch's global RNG.
+    """
+
+    #: Human-readable names of the vision channels after the group channels.
+    target_name = "target"
+
+    def __init__(self, config: EnvConfig, num_envs: int = 1, device="cpu", seed: int | None = None):
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.config = config
+        self.num_envs = B = num_envs
+        self.N = N = config.map_size
+        self.v = v = config.vision
+        self.P = N + 2 * v
+        self.groups = config.groups
+        self.sizes = [config.teams[g] for g in self.groups]
+        self.n_agents = A = sum(self.sizes)
+        bounds, start = {}, 0
+        for g, n in zip(self.groups, self.sizes):
+            bounds[g] = (start, start + n)
+            start += n
+        self.slices = bounds
+        self.sensing = [g for g in self.groups if g in SENSING_GROUPS]
+        self.comm_size = config.comm_size
+        self.null_message = config.null_message
+        dev = self.device
+        self._dx = torch.tensor(ACTION_DX, device=dev)
+        self._dy = torch.tensor(ACTION_DY, device=dev)
+        self.rng = StreamRNG(B, dev)
+
+        # Agent state.
+        self.x = torch.zeros(B, A, dtype=torch.long, device=dev)
+        self.y = torch.zeros(B, A, dtype=torch.long, device=dev)
+        self.t = torch.zeros(B, dtype=torch.long, device=dev)
+        self.won = torch.zeros(B, dtype=torch.bool, device=dev)
+        self.target = torch.zeros(B, N * N, dtype=torch.bool, device=dev)
+        self.messages = torch.zeros(B, A, dtype=torch.long, device=dev)
+
+        # Vision: padded occupancy grid [B, C, P*P] (last channel = boundary, constant) and crop offsets.
+        self.n_channels = C = config.n_channels()
+        W = (2 * v + 1) ** 2
+        self._win = W
+        ar = torch.arange(2 * v + 1, device=dev)
+        self._offsets = (ar[:, None] * self.P + ar[None, :]).reshape(-1)  # row-major over (dy, dx)
+        boundary = torch.ones(self.P, self.P, device=dev)
+        boundary[v : v + N, v : v + N] = 0
+        self._grid = torch.zeros(B, C, self.P * self.P, device=dev)
+        self._grid[:, C - 1] = boundary.reshape(-1)
+        self._pos_scale = 2.0 / max(N - 1, 1)
+
+        # Communication: for each receiver, the senders in sorted ``other_<class>_<k>`` order.
+        if self.comm_size:
+            self._senders = torch.tensor(self._sender_order(), dtype=torch.long, device=dev)
+        self._make_specs()
+        self.set_seed(self._default_seed() if seed is None else seed)
+
+    # ------------------------------------------------------------------ specs
+    def _sender_order(self) -> list[list[int]]:
+        order = []
+        for r in range(self.n_agents):
+            names = []
+            for g in self.groups:
+                lo, hi = self.slices[g]
+                k = 0
+                for s in range(lo, hi):
+                    if s == r:
+                        continue
+                    names.append((f"other_{g}_{k}", s))
+                    k += 1
+            order.append([s for _, s in sorted(names)])
+        return order
+
+    def _make_specs(self) -> None:
+        B, cfg, dev = self.num_envs, self.config, self.device
+        obs, act, rew, done = {}, {}, {}, {}
+        flags = ("done", "terminated", "truncated")
+        for g, n in zip(self.groups, self.sizes):
+            obs[g] = Composite(observation=Unbounded((B, n, cfg.obs_dim(g)), device=dev), shape=(B, n))
+            a = {"action": Categorical(cfg.n_actions(g), shape=(B, n), device=dev)}
+            if self.comm_size:
+                a["message"] = Categorical(self.comm_size, shape=(B, n), device=dev)
+            act[g] = Composite(a, shape=(B, n))
+            rew[g] = Composite(reward=Unbounded((B, n, 1), device=dev), shape=(B, n))
+            done[g] = Composite(
+                {k: Categorical(2, shape=(B, n, 1), dtype=torch.bool, device=dev) for k in flags},
+                shape=(B, n),
+            )
+        extra = {
+            "state": Unbounded((B, len(self.groups) + 1, self.N, self.N), device=dev),
+            "episode_len": Unbounded((B, 1), dtype=torch.long, device=dev),
+            "won": Categorical(2, shape=(B, 1), dtype=torch.bool, device=dev),
+        }
+        extra.update(self._extra_specs())
+        self.observation_spec = Composite(obs, **extra, shape=(B,))
+        self.action_spec = Composite(act, shape=(B,))
+        self.reward_spec = Composite(rew, shape=(B,))
+        root = {k: Categorical(2, shape=(B, 1), dtype=torch.bool, device=dev) for k in flags}
+        self.done_spec = Composite(root, **done, shape=(B,))
+
+    def _extra_specs(self) -> dict:
+        """Extra per-env metrics (name -> spec of shape ``[B, 1]``)."""
+        return {}
+
+    # ------------------------------------------------------------------ seeding
+    @staticmethod
+    def _default_seed() -> int:
+        return int(torch.randint(0, 2**31 - 1, (), dtype=torch.long))
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            seed = self._default_seed()
+        base = torch.as_tensor(int(seed), dtype=torch.long)
+        self.rng.seed(base + torch.arange(self.num_envs, dtype=torch.long))
+
+    # ------------------------------------------------------------------ helpers
+    def cells(self) -> torch.Tensor:
+        """Flat cell index ``y*N + x`` of every agent, ``[B, A]``."""
+        return self.y * self.N + self.x
+
+    def _place(self, idx: torch.Tensor, k_extra: int) -> torch.Tensor:
+        """Distinct uniform cells for every agent plus ``k_extra`` targets in envs ``idx``.
+
+        Sets ``x``/``y`` of those envs and returns the target cells ``[len(idx), k_extra]``.
+        """
+        NN = self.N * self.N
+        k = self.n_agents + k_extra
+        cells = self.rng.uniform(idx, NN).argsort(dim=-1)[:, :k]
+        self.x[idx] = cells[:, : self.n_agents] % self.N
+        self.y[idx] = cells[:, : self.n_agents] // self.N
+        return cells[:, self.n_agents :]
+
+    def _moved(self, actions: torch.Tensor, x: torch.Tensor, y: torch.Tensor):
+        """Target cell of every action and whether it stays on the grid (``[B, A]`` each)."""
+        nx = x + self._dx[actions]
+        ny = y + self._dy[actions]
+        N = self.N
+        inside = (nx >= 0) & (nx < N) & (ny >= 0) & (ny < N)
+        return nx, ny, inside
+
+    def _read_actions(self, td: TensorDictBase, key: str = "action") -> torch.Tensor:
+        """All groups' ``key`` actions, validated and concatenated to ``[B, A]`` int64."""
+        parts = []
+        for g, n in zip(self.groups, self.sizes):
+            high = self.config.n_actions(g) if key == "action" else self.comm_size
+            a = td.get((g, key), None)
+            if a is None:
+                raise KeyError(f"missing action {(g, key)!r}; expected int64 of shape "
+                               f"[{self.num_envs}, {n}] in [0, {high - 1}] for group {g!r} "
+                               f"(groups: {', '.join(self.groups)})")
+            if a.shape != (self.num_envs, n):
+                if a.shape == (self.num_envs, n, high) and not a.dtype.is_floating_point:
+                    a = a.argmax(-1)  # one-hot
+                else:
+                    raise ValueError(f"{(g, key)!r} has shape {list(a.shape)}; expected "
+                                     f"[{self.num_envs}, {n}] (num_envs, n_agents) of ints in [0, {high - 1}]")
+            if a.dtype.is_floating_point or a.dtype == torch.bool:
+                raise ValueError(f"{(g, key)!r} has dtype {a.dtype}; expected an integer dtype (int64) "
+                                 f"with values in [0, {high - 1}]")
+            lo, hi = torch.aminmax(a)
+            if lo < 0 or hi >= high:
+                bad = a[(a < 0) | (a >= high)][0].item()
+                meaning = ""
+                if key == "action":
+                    meaning = " (0 up, 1 right, 2 down, 3 left, 4 stay" + (
+                        ", 5 capture/extinguish)" if high == 6 else ")")
+                raise ValueError(f"{(g, key)!r} holds {bad}, out of range; allowed values for group "
+                                 f"{g!r} are 0..{high - 1}{meaning}")
+            parts.append(a.long())
+        return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
+
+    # ------------------------------------------------------------------ observations
+    def _vision(self) -> torch.Tensor:
+        """Flat FOV crops of every sensing agent, ``[B, A_s, C*(2v+1)^2]`` (channel-major)."""
+        B, N, v, P, C = self.num_envs, self.N, self.v, self.P, self.n_channels
+        grid = self._grid
+        grid[:, : C - 1].zero_()
+        pad = (self.y + v) * P + (self.x + v)
+        for c, g in enumerate(self.groups):
+            s, e = self.slices[g]
+            grid[:, c].scatter_(1, pad[:, s:e], 1.0)
+        grid[:, C - 2].view(B, P, P)[:, v : v + N, v : v + N] = self.target.view(B, N, N).to(grid.dtype)
+        rows = [self.slices[g] for g in self.sensing]
+        top = torch.cat([self.y[:, s:e] * P + self.x[:, s:e] for s, e in rows], dim=1)
+        As = top.shape[1]
+        idx = (top.unsqueeze(-1) + self._offsets).view(B, 1, As * self._win).expand(B, C, As * self._win)
+        crops = grid.gather(2, idx).view(B, C, As, self._win)
+        return crops.transpose(1, 2).reshape(B, As, C * self._win)
+
+    def _positions(self) -> torch.Tensor:
+        """``pos`` of every agent, ``[B, A, 2]`` = ``(2x/(N-1) - 1, 2y/(N-1) - 1)``."""
+        return torch.stack((self.x, self.y), dim=-1).to(torch.float32) * self._pos_scale - 1.0
+
+    def _incoming(self) -> torch.Tensor:
+        """Other agents' previous messages, ``[B, A, (A-1)*message_dim]``."""
+        M = self.comm_size
+        onehot = torch.nn.functional.one_hot(self.messages, M).to(torch.float32)
+        if self.null_message:
+            onehot = onehot[..., : M - 1]
+        return onehot[:, self._senders].reshape(self.num_envs, self.n_agents, -1)
+
+    def _observations(self) -> dict[str, torch.Tensor]:
+        pos = self._positions()
+        vision = self._vision() if self.sensing else None
+        incoming = self._incoming() if self.comm_size else None
+        out, k = {}, 0
+        for g in self.groups:
+            s, e = self.slices[g]
+            parts = [pos[:, s:e]]
+            if g in SENSING_GROUPS:
+                n = e - s
+                parts.append(vision[:, k : k + n])
+                k += n
+            if incoming is not None:
+                parts.insert(0, incoming[:, s:e])
+            out[g] = torch.cat(parts, dim=-1)
+        return out
+
+    def global_state(self) -> torch.Tensor:
+        """Occupancy planes ``[B, n_groups + 1, N, N]``: agents per class (counts), then the targets."""
+        B, N = self.num_envs, self.N
+        planes = torch.zeros(B, len(self.groups) + 1, N * N, device=self.device)
+        cells = self.cells()
+        ones = torch.ones_like(cells, dtype=planes.dtype)
+        for c, g in enumerate(self.groups):
+            s, e = self.slices[g]
+            planes[:, c].scatter_add_(1, cells[:, s:e], ones[:, s:e])
+        planes[:, -1] = self.target.to(planes.dtype)
+        return planes.view(B, -1, N, N)
+
+    def _extra_obs(self) -> dict[str, torch.Tensor]:
+        return {}
+
+    def _output(self, rewards: torch.Tensor | None, terminated=None, truncated=None) -> TensorDict:
+        B = self.num_envs
+        obs = self._observations()
+        if terminated is None:
+            terminated = torch.zeros(B, 1, dtype=torch.bool, device=self.device)
+            truncated = terminated
+        done = terminated | truncated
+        out = {}
+        for g, n in zip(self.groups, self.sizes):
+            sub = {"observation": obs[g],
+                   "done": done.unsqueeze(1).expand(B, n, 1),
+                   "terminated": terminated.unsqueeze(1).expand(B, n, 1),
+                   "truncated": truncated.unsqueeze(1).expand(B, n, 1)}
+            if rewards is not None:
+                s, e = self.slices[g]
+                sub["reward"] = rewards[:, s:e].unsqueeze(-1)
+            out[g] = TensorDict(sub, batch_size=(B, n), device=self.device)
+        out.update(done=done, terminated=terminated, truncated=truncated, state=self.global_state(),
+                   episode_len=self.t.unsqueeze(-1).clone(), won=self.won.unsqueeze(-1).clone())
+        out.update(self._extra_obs())
+        return TensorDict(out, batch_size=(B,), device=self.device)
+
+    # ------------------------------------------------------------------ reset / step
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDict:
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(self.num_envs)
+            idx = mask.nonzero().squeeze(-1)
+        else:
+            idx = None
+        if idx is None or idx.numel() == self.num_envs:
+            idx = torch.arange(self.num_envs, device=self.device)
+        if idx.numel():
+            self.t[idx] = 0
+            self.won[idx] = False
+            if self.comm_size:
+                self.messages[idx] = self.comm_size - 1 if self.null_message else 0
+            self._reset_envs(idx)
+        return self._output(None)
+
+    def _reset_envs(self, idx: torch.Tensor) -> None:
+        """Place agents and targets in envs ``idx`` (1-D int64) and clear their episode state."""
+        raise NotImplementedError
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDict:
+        actions = self._read_actions(tensordict)
+        messages = self._read_actions(tensordict, "message") if self.comm_size else None
+        self.t += 1
+        rewards = self._apply(actions)
+        success = self._success()
+        self.won |= success
+        if messages is not None:
+            self.messages = messages
+        terminated = success.unsqueeze(-1)
+        truncated = ((self.t >= self.config.max_steps) & ~success).unsqueeze(-1)
+        return self._output(rewards, terminated, truncated)
+
+    def _apply(self, actions: torch.Tensor) -> torch.Tensor:
+        """Apply ``[B, A]`` actions; return env rewards ``[B, A]``."""
+        raise NotImplementedError
+
+    def _success(self) -> torch.Tensor:
+        """``[B]`` bool: the team's task is complete."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ rendering
+    glyphs = {"predator": "D", "capture": "C", "perception": "S", "action": "A"}
+    target_glyph = "@"
+    colors = {"predator": (40, 90, 220), "capture": (230, 140, 20), "perception": (60, 160, 230),
+              "action": (120, 70, 30)}
+    target_color = (40, 180, 60)
+
+    def render(self, index: int = 0, mode: str = "ansi"):
+        """Render env ``index``: ``mode="ansi"`` returns a string, ``"rgb_array"`` an RGB ``uint8`` array
+        of shape ``[16N, 16N, 3]``."""
+        if not 0 <= index < self.num_envs:
+            raise ValueError(f"index must be in [0, {self.num_envs - 1}], got {index}")
+        N = self.N
+        x, y = self.x[index].tolist(), self.y[index].tolist()
+        target = self.target[index].view(N, N).cpu().numpy()
+        if mode == "ansi":
+            rows = [["." for _ in range(N)] for _ in range(N)]
+            for cy in range(N):
+                for cx in range(N):
+                    if target[cy, cx]:
+                        rows[cy][cx] = self.target_glyph
+            for g in self.groups:
+                s, e = self.slices[g]
+                for a in range(s, e):
+                    rows[y[a]][x[a]] = self.glyphs[g]
+            legend = " ".join(f"{self.glyphs[g]}={g}" for g in self.groups)
+            head = f"t={int(self.t[index])} won={bool(self.won[index])}  {legend} {self.target_glyph}={self.target_name}"
+            return "\n".join([head, *("".join(r) for r in rows)])
+        if mode == "rgb_array":
+            cs = 16
+            img = np.full((N * cs, N * cs, 3), 255, dtype=np.uint8)
+            img[::cs, :, :] = 200
+            img[:, ::cs, :] = 200
+            ys, xs = np.nonzero(target)
+            for cy, cx in zip(ys, xs):
+                img[cy * cs + 1 : (cy + 1) * cs, cx * cs + 1 : (cx + 1) * cs] = self.target_color
+            for g in self.groups:
+                s, e = self.slices[g]
+                for a in range(s, e):
+                    img[y[a] * cs + 4 : y[a] * cs + cs - 3, x[a] * cs + 4 : x[a] * cs + cs - 3] = self.colors[g]
+            return img
+        raise ValueError(f"unknown render mode {mode!r}; allowed: 'ansi', 'rgb_array'")
+
+    def __repr__(self) -> str:
+        teams = ", ".join(f"{g}={n}" for g, n in zip(self.groups, self.sizes))
+        return (f"{type(self).__name__}(N={self.N}, {teams}, vision={self.v}, max_steps="
+                f"{self.config.max_steps}, comm_size={self.comm_size}, num_envs={self.num_envs})")

@@ -1,0 +1,53 @@
+"""Predator-Capture-Prey (SPEC §2.3): predators find the prey; capture agents, blind, must capture it."""
+
+from __future__ import annotations
+
+import torch
+from torchrl.data import Unbounded
+
+from .grid import SPECIAL
+from .predator_prey import TIME_REWARD, PredatorPreyEnv
+
+
+class PredatorCaptureEnv(PredatorPreyEnv):
+    """Batched Predator-Capture-Prey.
+
+    Groups ``predator`` (as in Predator-Prey, vision channels: predators, capture agents, prey,
+    boundary) and ``capture`` (observation ``pos`` only; actions 0-3 move, 4 stay, 5 capture). A capture
+    agent on a prey cell cannot move; action 5 there captures (so it must stand on the prey *before* the
+    step in which it captures). Success: every capture agent has captured and every predator is on a prey
+    cell. Env reward: -0.05 per step for each agent not yet done (predator off the prey, capture agent not
+    yet captured). Extra output ``"num_captured"`` ``[B, 1]``.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        s, e = self.slices["capture"]
+        self.captured = torch.zeros(self.num_envs, e - s, dtype=torch.bool, device=self.device)
+
+    def _extra_specs(self) -> dict:
+        return {"num_captured": Unbounded((self.num_envs, 1), dtype=torch.long, device=self.device)}
+
+    def _extra_obs(self) -> dict:
+        return {"num_captured": self.captured.sum(-1, keepdim=True)}
+
+    def _reset_envs(self, idx: torch.Tensor) -> None:
+        super()._reset_envs(idx)
+        self.captured[idx] = False
+
+    def _apply(self, actions: torch.Tensor) -> torch.Tensor:
+        ps, pe = self.slices["predator"]
+        cs, ce = self.slices["capture"]
+        self._pred_on_prey = self._move_predators(actions, ps, pe)
+        x, y, a = self.x[:, cs:ce], self.y[:, cs:ce], actions[:, cs:ce]
+        on_prey = self._on_prey(x, y)
+        self.captured |= on_prey & (a == SPECIAL)
+        nx, ny, inside = self._moved(a, x, y)
+        go = inside & ~on_prey
+        self.x[:, cs:ce] = torch.where(go, nx, x)
+        self.y[:, cs:ce] = torch.where(go, ny, y)
+        done = torch.cat([self._pred_on_prey, self.captured], dim=1)
+        return torch.where(done, 0.0, TIME_REWARD)
+
+    def _success(self) -> torch.Tensor:
+        return self._pred_on_prey.all(-1) & self.captured.all(-1)

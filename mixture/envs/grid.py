@@ -63,6 +63,7 @@ class GridEnv(EnvBase):
             start += n
         self.slices = bounds
         self.sensing = [g for g in self.groups if g in SENSING_GROUPS]
+        self._sensing_rows = [self.slices[g] for g in self.sensing]
         self.comm_size = config.comm_size
         self.null_message = config.null_message
         dev = self.device
@@ -77,13 +78,16 @@ class GridEnv(EnvBase):
         self.won = torch.zeros(B, dtype=torch.bool, device=dev)
         self.target = torch.zeros(B, N * N, dtype=torch.bool, device=dev)
         self.messages = torch.zeros(B, A, dtype=torch.long, device=dev)
+        plane = torch.cat([torch.full((n,), c, dtype=torch.long) for c, n in enumerate(self.sizes)])
+        self._group_plane = (plane * N * N).to(dev).expand(B, A)  # offset of each agent's class plane
+        self._ones_agents = torch.ones(B, A, device=dev)
 
         # Vision: padded occupancy grid [B, C, P*P] (last channel = boundary, constant) and crop offsets.
         self.n_channels = C = config.n_channels()
-        W = (2 * v + 1) ** 2
-        self._win = W
         ar = torch.arange(2 * v + 1, device=dev)
-        self._offsets = (ar[:, None] * self.P + ar[None, :]).reshape(-1)  # row-major over (dy, dx)
+        offsets = (ar[:, None] * self.P + ar[None, :]).reshape(-1)  # row-major over (dy, dx)
+        chans = torch.arange(C, device=dev) * (self.P * self.P)
+        self._chan_offsets = (chans[:, None] + offsets[None, :]).reshape(-1)  # channel-major [C*W]
         boundary = torch.ones(self.P, self.P, device=dev)
         boundary[v : v + N, v : v + N] = 0
         self._grid = torch.zeros(B, C, self.P * self.P, device=dev)
@@ -194,7 +198,8 @@ class GridEnv(EnvBase):
                     a = a.argmax(-1)  # one-hot
                 else:
                     raise ValueError(f"{(g, key)!r} has shape {list(a.shape)}; expected "
-                                     f"[{self.num_envs}, {n}] (num_envs, n_agents) of ints in [0, {high - 1}]")
+                                     f"[{self.num_envs}, {n}] (num_envs, n_agents) of ints in "
+                                     f"[0, {high - 1}]")
             if a.dtype.is_floating_point or a.dtype == torch.bool:
                 raise ValueError(f"{(g, key)!r} has dtype {a.dtype}; expected an integer dtype (int64) "
                                  f"with values in [0, {high - 1}]")
@@ -211,22 +216,19 @@ class GridEnv(EnvBase):
         return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
 
     # ------------------------------------------------------------------ observations
-    def _vision(self) -> torch.Tensor:
-        """Flat FOV crops of every sensing agent, ``[B, A_s, C*(2v+1)^2]`` (channel-major)."""
+    def _vision(self, state: torch.Tensor) -> torch.Tensor:
+        """Flat FOV crops of every sensing agent, ``[B, A_s, C*(2v+1)^2]`` (channel-major).
+
+        ``state`` is :meth:`global_state`'s ``[B, G+1, N, N]``; its planes (clamped to 1) are copied into the
+        interior of the padded grid, whose border stays 0 and whose last channel is the boundary map; one
+        flat gather then reads every crop.
+        """
         B, N, v, P, C = self.num_envs, self.N, self.v, self.P, self.n_channels
-        grid = self._grid
-        grid[:, : C - 1].zero_()
-        pad = (self.y + v) * P + (self.x + v)
-        for c, g in enumerate(self.groups):
-            s, e = self.slices[g]
-            grid[:, c].scatter_(1, pad[:, s:e], 1.0)
-        grid[:, C - 2].view(B, P, P)[:, v : v + N, v : v + N] = self.target.view(B, N, N).to(grid.dtype)
-        rows = [self.slices[g] for g in self.sensing]
-        top = torch.cat([self.y[:, s:e] * P + self.x[:, s:e] for s, e in rows], dim=1)
-        As = top.shape[1]
-        idx = (top.unsqueeze(-1) + self._offsets).view(B, 1, As * self._win).expand(B, C, As * self._win)
-        crops = grid.gather(2, idx).view(B, C, As, self._win)
-        return crops.transpose(1, 2).reshape(B, As, C * self._win)
+        grid = self._grid.view(B, C, P, P)
+        grid[:, : C - 1, v : v + N, v : v + N] = state.clamp(max=1.0)
+        top = torch.cat([self.y[:, s:e] * P + self.x[:, s:e] for s, e in self._sensing_rows], dim=1)
+        idx = (top.unsqueeze(-1) + self._chan_offsets).view(B, -1)
+        return self._grid.view(B, C * P * P).gather(1, idx).view(B, top.shape[1], -1)
 
     def _positions(self) -> torch.Tensor:
         """``pos`` of every agent, ``[B, A, 2]`` = ``(2x/(N-1) - 1, 2y/(N-1) - 1)``."""
@@ -240,9 +242,9 @@ class GridEnv(EnvBase):
             onehot = onehot[..., : M - 1]
         return onehot[:, self._senders].reshape(self.num_envs, self.n_agents, -1)
 
-    def _observations(self) -> dict[str, torch.Tensor]:
+    def _observations(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
         pos = self._positions()
-        vision = self._vision() if self.sensing else None
+        vision = self._vision(state) if self.sensing else None
         incoming = self._incoming() if self.comm_size else None
         out, k = {}, 0
         for g in self.groups:
@@ -259,22 +261,20 @@ class GridEnv(EnvBase):
 
     def global_state(self) -> torch.Tensor:
         """Occupancy planes ``[B, n_groups + 1, N, N]``: agents per class (counts), then the targets."""
-        B, N = self.num_envs, self.N
-        planes = torch.zeros(B, len(self.groups) + 1, N * N, device=self.device)
-        cells = self.cells()
-        ones = torch.ones_like(cells, dtype=planes.dtype)
-        for c, g in enumerate(self.groups):
-            s, e = self.slices[g]
-            planes[:, c].scatter_add_(1, cells[:, s:e], ones[:, s:e])
-        planes[:, -1] = self.target.to(planes.dtype)
-        return planes.view(B, -1, N, N)
+        B, N, G = self.num_envs, self.N, len(self.groups)
+        planes = torch.zeros(B, (G + 1) * N * N, device=self.device)
+        planes.scatter_add_(1, self._group_plane + self.cells(), self._ones_agents)
+        planes = planes.view(B, G + 1, N * N)
+        planes[:, G] = self.target
+        return planes.view(B, G + 1, N, N)
 
     def _extra_obs(self) -> dict[str, torch.Tensor]:
         return {}
 
     def _output(self, rewards: torch.Tensor | None, terminated=None, truncated=None) -> TensorDict:
         B = self.num_envs
-        obs = self._observations()
+        state = self.global_state()
+        obs = self._observations(state)
         if terminated is None:
             terminated = torch.zeros(B, 1, dtype=torch.bool, device=self.device)
             truncated = terminated
@@ -289,7 +289,7 @@ class GridEnv(EnvBase):
                 s, e = self.slices[g]
                 sub["reward"] = rewards[:, s:e].unsqueeze(-1)
             out[g] = TensorDict(sub, batch_size=(B, n), device=self.device)
-        out.update(done=done, terminated=terminated, truncated=truncated, state=self.global_state(),
+        out.update(done=done, terminated=terminated, truncated=truncated, state=state,
                    episode_len=self.t.unsqueeze(-1).clone(), won=self.won.unsqueeze(-1).clone())
         out.update(self._extra_obs())
         return TensorDict(out, batch_size=(B,), device=self.device)
@@ -362,7 +362,8 @@ class GridEnv(EnvBase):
                 for a in range(s, e):
                     rows[y[a]][x[a]] = self.glyphs[g]
             legend = " ".join(f"{self.glyphs[g]}={g}" for g in self.groups)
-            head = f"t={int(self.t[index])} won={bool(self.won[index])}  {legend} {self.target_glyph}={self.target_name}"
+            head = (f"t={int(self.t[index])} won={bool(self.won[index])}  {legend} "
+                    f"{self.target_glyph}={self.target_name}")
             return "\n".join([head, *("".join(r) for r in rows)])
         if mode == "rgb_array":
             cs = 16
@@ -375,7 +376,8 @@ class GridEnv(EnvBase):
             for g in self.groups:
                 s, e = self.slices[g]
                 for a in range(s, e):
-                    img[y[a] * cs + 4 : y[a] * cs + cs - 3, x[a] * cs + 4 : x[a] * cs + cs - 3] = self.colors[g]
+                    r0, c0 = y[a] * cs, x[a] * cs
+                    img[r0 + 4 : r0 + cs - 3, c0 + 4 : c0 + cs - 3] = self.colors[g]
             return img
         raise ValueError(f"unknown render mode {mode!r}; allowed: 'ansi', 'rgb_array'")
 

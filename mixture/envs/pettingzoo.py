@@ -38,12 +38,12 @@ class GridParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._td = None
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - one space object per agent, as PettingZoo expects
+    @functools.cache  # noqa: B019 - one space object per agent, as PettingZoo expects
     def observation_space(self, agent: str) -> spaces.Space:
         g, _ = self._index[agent]
         return spaces.Box(-1.0, 1.0, (self.env.config.obs_dim(g),), dtype=np.float32)
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Space:
         g, _ = self._index[agent]
         act = spaces.Discrete(self.env.config.n_actions(g))

@@ -60,9 +60,9 @@ class FireCommanderEnv(GridEnv):
         return {"num_extinguished": Unbounded((B, 1), dtype=torch.long, device=dev),
                 "num_burning": Unbounded((B, 1), dtype=torch.long, device=dev)}
 
-    def _extra_obs(self) -> dict:
-        return {"num_extinguished": self.num_extinguished.unsqueeze(-1).clone(),
-                "num_burning": self.target.sum(-1, keepdim=True)}
+    def _extra_obs(self, rows=None) -> dict:
+        return {"num_extinguished": self._sel(self.num_extinguished, rows).unsqueeze(-1).clone(),
+                "num_burning": self._sel(self.target, rows).sum(-1, keepdim=True)}
 
     # ------------------------------------------------------------------ reset
     def _reset_envs(self, idx: torch.Tensor) -> None:

@@ -82,21 +82,21 @@ class GridEnv(EnvBase):
         self._group_plane = (plane * N * N).to(dev).expand(B, A)  # offset of each agent's class plane
         self._ones_agents = torch.ones(B, A, device=dev)
 
-        # Vision: padded occupancy grid [B, C, P*P] (last channel = boundary, constant) and crop offsets.
+        # Vision: padded grid of channel bits [B, P*P] (boundary bit preset in the padding), crop offsets.
         self.n_channels = C = config.n_channels()
+        assert C <= 8, "vision channels are packed as bits of a uint8"
         ar = torch.arange(2 * v + 1, device=dev)
-        offsets = (ar[:, None] * self.P + ar[None, :]).reshape(-1)  # row-major over (dy, dx)
-        chans = torch.arange(C, device=dev) * (self.P * self.P)
-        self._chan_offsets = (chans[:, None] + offsets[None, :]).reshape(-1)  # channel-major [C*W]
-        boundary = torch.ones(self.P, self.P, device=dev)
+        self._offsets = (ar[:, None] * self.P + ar[None, :]).reshape(-1)  # row-major over (dy, dx)
+        self._shifts = torch.arange(C, dtype=torch.uint8, device=dev).view(C, 1)
+        boundary = torch.full((self.P, self.P), 1 << (C - 1), dtype=torch.uint8, device=dev)
         boundary[v : v + N, v : v + N] = 0
-        self._grid = torch.zeros(B, C, self.P * self.P, device=dev)
-        self._grid[:, C - 1] = boundary.reshape(-1)
+        self._grid = boundary.reshape(1, -1).repeat(B, 1)  # [B, P*P] channel bits, boundary preset
         self._pos_scale = 2.0 / max(N - 1, 1)
 
         # Communication: for each receiver, the senders in sorted ``other_<class>_<k>`` order.
         if self.comm_size:
             self._senders = torch.tensor(self._sender_order(), dtype=torch.long, device=dev)
+        self._reset_buffer: TensorDict | None = None
         self._make_specs()
         self.set_seed(self._default_seed() if seed is None else seed)
 
@@ -216,36 +216,52 @@ class GridEnv(EnvBase):
         return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
 
     # ------------------------------------------------------------------ observations
-    def _vision(self, state: torch.Tensor) -> torch.Tensor:
-        """Flat FOV crops of every sensing agent, ``[B, A_s, C*(2v+1)^2]`` (channel-major).
+    # Every observation function takes ``rows``: ``None`` for all envs, or a 1-D index of envs (a partial
+    # reset computes only the envs it resets). ``R`` below is the number of rows.
+    @staticmethod
+    def _sel(t: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
+        return t if rows is None else t[rows]
 
-        ``state`` is :meth:`global_state`'s ``[B, G+1, N, N]``; its planes (clamped to 1) are copied into the
-        interior of the padded grid, whose border stays 0 and whose last channel is the boundary map; one
-        flat gather then reads every crop.
+    def _vision(self, state: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Flat FOV crops of every sensing agent, ``[R, A_s, C*(2v+1)^2]`` (channel-major).
+
+        Every cell of a padded ``[R, P*P]`` grid holds its channels as bits (bit ``c`` = channel ``c`` of
+        ``state``'s ``[R, G+1, N, N]`` planes, present; the top bit = boundary, set once in the padding);
+        one flat gather reads all crops and a shift-and-mask unpacks them channel-major.
         """
-        B, N, v, P, C = self.num_envs, self.N, self.v, self.P, self.n_channels
-        grid = self._grid.view(B, C, P, P)
-        grid[:, : C - 1, v : v + N, v : v + N] = state.clamp(max=1.0)
-        top = torch.cat([self.y[:, s:e] * P + self.x[:, s:e] for s, e in self._sensing_rows], dim=1)
-        idx = (top.unsqueeze(-1) + self._chan_offsets).view(B, -1)
-        return self._grid.view(B, C * P * P).gather(1, idx).view(B, top.shape[1], -1)
+        R = state.shape[0]
+        N, v, P = self.N, self.v, self.P
+        code = (state[:, 0] > 0).to(torch.uint8)
+        for c in range(1, state.shape[1]):
+            code += (state[:, c] > 0).to(torch.uint8) << c
+        grid = self._grid[:R]
+        grid.view(R, P, P)[:, v : v + N, v : v + N] = code
+        x, y = self._sel(self.x, rows), self._sel(self.y, rows)
+        top = torch.cat([y[:, s:e] * P + x[:, s:e] for s, e in self._sensing_rows], dim=1)
+        As = top.shape[1]
+        cells = grid.gather(1, (top.unsqueeze(-1) + self._offsets).view(R, As * self._offsets.numel()))
+        bits = (cells.view(R, As, 1, -1) >> self._shifts) & 1  # [R, A_s, C, W]
+        return bits.view(R, As, -1).to(torch.float32)
 
-    def _positions(self) -> torch.Tensor:
-        """``pos`` of every agent, ``[B, A, 2]`` = ``(2x/(N-1) - 1, 2y/(N-1) - 1)``."""
-        return torch.stack((self.x, self.y), dim=-1).to(torch.float32) * self._pos_scale - 1.0
+    def _positions(self, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """``pos`` of every agent, ``[R, A, 2]`` = ``(2x/(N-1) - 1, 2y/(N-1) - 1)``."""
+        xy = torch.stack((self._sel(self.x, rows), self._sel(self.y, rows)), dim=-1)
+        return xy.to(torch.float32) * self._pos_scale - 1.0
 
-    def _incoming(self) -> torch.Tensor:
-        """Other agents' previous messages, ``[B, A, (A-1)*message_dim]``."""
+    def _incoming(self, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Other agents' previous messages, ``[R, A, (A-1)*message_dim]``."""
         M = self.comm_size
-        onehot = torch.nn.functional.one_hot(self.messages, M).to(torch.float32)
+        messages = self._sel(self.messages, rows)
+        onehot = torch.nn.functional.one_hot(messages, M).to(torch.float32)
         if self.null_message:
             onehot = onehot[..., : M - 1]
-        return onehot[:, self._senders].reshape(self.num_envs, self.n_agents, -1)
+        return onehot[:, self._senders].reshape(messages.shape[0], self.n_agents, -1)
 
-    def _observations(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
-        pos = self._positions()
-        vision = self._vision(state) if self.sensing else None
-        incoming = self._incoming() if self.comm_size else None
+    def _observations(self, state: torch.Tensor, rows: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """``{group: [R, n_g, obs_dim_g]}``: incoming messages (comm), ``pos``, vision (sensing groups)."""
+        pos = self._positions(rows)
+        vision = self._vision(state, rows) if self.sensing else None
+        incoming = self._incoming(rows) if self.comm_size else None
         out, k = {}, 0
         for g in self.groups:
             s, e = self.slices[g]
@@ -259,40 +275,46 @@ class GridEnv(EnvBase):
             out[g] = torch.cat(parts, dim=-1)
         return out
 
-    def global_state(self) -> torch.Tensor:
-        """Occupancy planes ``[B, n_groups + 1, N, N]``: agents per class (counts), then the targets."""
-        B, N, G = self.num_envs, self.N, len(self.groups)
-        planes = torch.zeros(B, (G + 1) * N * N, device=self.device)
-        planes.scatter_add_(1, self._group_plane + self.cells(), self._ones_agents)
-        planes = planes.view(B, G + 1, N * N)
-        planes[:, G] = self.target
-        return planes.view(B, G + 1, N, N)
+    def global_state(self, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Occupancy planes ``[R, n_groups + 1, N, N]``: agents per class (counts), then the targets."""
+        N, G = self.N, len(self.groups)
+        cells = self._sel(self.y, rows) * N + self._sel(self.x, rows)
+        R = cells.shape[0]
+        planes = torch.zeros(R, (G + 1) * N * N, device=self.device)
+        planes.scatter_add_(1, self._group_plane[:R] + cells, self._ones_agents[:R])
+        planes = planes.view(R, G + 1, N * N)
+        planes[:, G] = self._sel(self.target, rows)
+        return planes.view(R, G + 1, N, N)
 
-    def _extra_obs(self) -> dict[str, torch.Tensor]:
+    def _extra_obs(self, rows: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Extra per-env outputs ``{name: [R, 1]}`` declared by :meth:`_extra_specs`."""
         return {}
 
-    def _output(self, rewards: torch.Tensor | None, terminated=None, truncated=None) -> TensorDict:
-        B = self.num_envs
-        state = self.global_state()
-        obs = self._observations(state)
+    def _output(self, rewards: torch.Tensor | None, terminated=None, truncated=None,
+                rows: torch.Tensor | None = None) -> TensorDict:
+        """The step / reset TensorDict (no rewards at reset) for all envs or for ``rows``."""
+        state = self.global_state(rows)
+        R = state.shape[0]
+        obs = self._observations(state, rows)
         if terminated is None:
-            terminated = torch.zeros(B, 1, dtype=torch.bool, device=self.device)
+            terminated = torch.zeros(R, 1, dtype=torch.bool, device=self.device)
             truncated = terminated
         done = terminated | truncated
         out = {}
         for g, n in zip(self.groups, self.sizes):
             sub = {"observation": obs[g],
-                   "done": done.unsqueeze(1).expand(B, n, 1),
-                   "terminated": terminated.unsqueeze(1).expand(B, n, 1),
-                   "truncated": truncated.unsqueeze(1).expand(B, n, 1)}
+                   "done": done.unsqueeze(1).expand(R, n, 1),
+                   "terminated": terminated.unsqueeze(1).expand(R, n, 1),
+                   "truncated": truncated.unsqueeze(1).expand(R, n, 1)}
             if rewards is not None:
                 s, e = self.slices[g]
                 sub["reward"] = rewards[:, s:e].unsqueeze(-1)
-            out[g] = TensorDict(sub, batch_size=(B, n), device=self.device)
+            out[g] = TensorDict(sub, batch_size=(R, n), device=self.device)
         out.update(done=done, terminated=terminated, truncated=truncated, state=state,
-                   episode_len=self.t.unsqueeze(-1).clone(), won=self.won.unsqueeze(-1).clone())
-        out.update(self._extra_obs())
-        return TensorDict(out, batch_size=(B,), device=self.device)
+                   episode_len=self._sel(self.t, rows).unsqueeze(-1).clone(),
+                   won=self._sel(self.won, rows).unsqueeze(-1).clone())
+        out.update(self._extra_obs(rows))
+        return TensorDict(out, batch_size=(R,), device=self.device)
 
     # ------------------------------------------------------------------ reset / step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDict:
@@ -301,15 +323,21 @@ class GridEnv(EnvBase):
             idx = mask.nonzero().squeeze(-1)
         else:
             idx = None
-        if idx is None or idx.numel() == self.num_envs:
+        if idx is None:
             idx = torch.arange(self.num_envs, device=self.device)
-        if idx.numel():
-            self.t[idx] = 0
-            self.won[idx] = False
-            if self.comm_size:
-                self.messages[idx] = self.comm_size - 1 if self.null_message else 0
-            self._reset_envs(idx)
-        return self._output(None)
+        self.t[idx] = 0
+        self.won[idx] = False
+        if self.comm_size:
+            self.messages[idx] = self.comm_size - 1 if self.null_message else 0
+        self._reset_envs(idx)
+        if idx.numel() == self.num_envs:
+            return self._output(None)
+        # Partial reset: TorchRL keeps only the reset rows (``where(~_reset, ...)``), so compute just those
+        # and write them into a persistent buffer (never handed out: TorchRL copies from it).
+        if self._reset_buffer is None:
+            self._reset_buffer = self._output(None).clone().zero_()
+        self._reset_buffer[idx] = self._output(None, rows=idx)
+        return self._reset_buffer
 
     def _reset_envs(self, idx: torch.Tensor) -> None:
         """Place agents and targets in envs ``idx`` (1-D int64) and clear their episode state."""

@@ -28,8 +28,8 @@ class PredatorCaptureEnv(PredatorPreyEnv):
     def _extra_specs(self) -> dict:
         return {"num_captured": Unbounded((self.num_envs, 1), dtype=torch.long, device=self.device)}
 
-    def _extra_obs(self) -> dict:
-        return {"num_captured": self.captured.sum(-1, keepdim=True)}
+    def _extra_obs(self, rows=None) -> dict:
+        return {"num_captured": self._sel(self.captured, rows).sum(-1, keepdim=True)}
 
     def _reset_envs(self, idx: torch.Tensor) -> None:
         super()._reset_envs(idx)

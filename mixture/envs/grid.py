@@ -351,7 +351,7 @@ class GridEnv(EnvBase):
         success = self._success()
         self.won |= success
         if messages is not None:
-            self.messages = messages
+            self.messages.copy_(messages)  # never alias the caller's tensor
         terminated = success.unsqueeze(-1)
         truncated = ((self.t >= self.config.max_steps) & ~success).unsqueeze(-1)
         return self._output(rewards, terminated, truncated)

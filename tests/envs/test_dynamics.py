@@ -200,3 +200,13 @@ def test_simple_fire_spreads_only_every_period():
             td = act(env, td, {})
         moved |= (env.fx[0].item(), env.fy[0].item()) != (4.0, 4.0)
     assert moved and env.target[0].sum() >= 2
+
+
+def test_env_does_not_alias_the_callers_message_tensor():
+    env = make("pp-5x5", num_envs=2, seed=0, comm_size=26, max_steps=1)
+    td = env.reset()
+    sent = torch.tensor([[1, 2, 3], [4, 5, 6]])
+    td.set(("predator", "message"), sent)
+    td.set(("predator", "action"), torch.zeros(2, 3, dtype=torch.long))
+    env.step_and_maybe_reset(td)  # every env truncates and resets
+    assert sent.tolist() == [[1, 2, 3], [4, 5, 6]]

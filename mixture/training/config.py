@@ -1,0 +1,203 @@
+"""Training configuration: one dataclass, per-difficulty defaults of the original (SPEC §8.2, §10.2).
+
+``make_config(env, algo, **overrides)`` fills every ``None`` field from the preset's difficulty and the
+algorithm, validates every value (errors name the field and the allowed values) and returns a
+:class:`TrainConfig`, which is saved as ``config.json`` with every run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+from mixture.algorithms import get_algorithm
+from mixture.envs.presets import resolve
+
+DIFFICULTIES = ("easy", "medium", "hard", "human")
+
+# SPEC §8.2: best learning rates (log10) per (env family, difficulty, algorithm); bc-dc uses 1e-3.
+_LOG_LR = {
+    ("pp", "easy"): {"marl": -3.5, "nc-ma-gail": -4, "ma-gail": -3, "mixture": -3},
+    ("pcp", "easy"): {"marl": -3.5, "nc-ma-gail": -4, "ma-gail": -3, "mixture": -3},
+    ("fc", "easy"): {"marl": -4, "nc-ma-gail": -4, "ma-gail": -3, "mixture": -3},
+    ("pp", "medium"): {"marl": -3, "nc-ma-gail": -3.5, "ma-gail": -3, "mixture": -3},
+    ("pcp", "medium"): {"marl": -3, "nc-ma-gail": -3, "ma-gail": -3, "mixture": -3.5},
+    ("fc", "medium"): {"marl": -3, "nc-ma-gail": -3, "ma-gail": -3, "mixture": -3},
+    ("pp", "hard"): {"marl": -3.5, "nc-ma-gail": -3.5, "ma-gail": -3, "mixture": -3},
+    ("pcp", "hard"): {"marl": -3, "nc-ma-gail": -3, "ma-gail": -3, "mixture": -3.5},
+    ("fc", "hard"): {"marl": -3, "nc-ma-gail": -3, "ma-gail": -3, "mixture": -3},
+}
+# SPEC §8.2: best BC weights (log10), medium/hard; easy has no BC in the original (we use 10^-1 for the
+# paper's MixTURE, which has online BC on every difficulty).
+_LOG_BC = {
+    ("pp", "medium"): {"marl": -0.5, "nc-ma-gail": -1, "ma-gail": -0.5, "mixture": -0.5},
+    ("pcp", "medium"): {"marl": -1, "nc-ma-gail": -1, "ma-gail": -1, "mixture": -0.5},
+    ("fc", "medium"): {"marl": -1, "nc-ma-gail": -1, "ma-gail": -1, "mixture": -0.5},
+    ("pp", "hard"): {"marl": -0.5, "nc-ma-gail": -1, "ma-gail": -1, "mixture": -0.5},
+    ("pcp", "hard"): {"marl": -1, "nc-ma-gail": -1, "ma-gail": -1, "mixture": -0.5},
+    ("fc", "hard"): {"marl": -1, "nc-ma-gail": -1, "ma-gail": -1, "mixture": -0.5},
+}
+
+_CHOICES = {
+    "discriminator": ("mixed", "decentralized", "centralized", "none"),
+    "comm": ("attention", "concat", "none"),
+    "bc": ("online", "offline", "none"),
+    "logger": ("csv", "tensorboard", "wandb"),
+    "reward_form": ("log_d", "neg_log_1m_d", "logit"),
+}
+
+
+@dataclass
+class TrainConfig:
+    """Everything a run needs; ``None`` fields are filled by :func:`make_config`."""
+
+    env: str = "fc-5x5"
+    algo: str = "mixture"
+    seed: int = 0
+    # budget
+    iterations: int | None = None  # 500 easy, 200 medium/hard, 250 human (SPEC §8.2, §10.2)
+    frames: int | None = None  # total env frames; overrides iterations when set
+    frames_per_batch: int = 4096
+    num_envs: int = 64
+    # model
+    width: int | None = None  # 64 easy, 256 otherwise
+    discriminator_width: int = 64
+    comm: str | None = None
+    discriminator: str | None = None
+    # optimisation
+    lr: float | None = None
+    weight_decay: float = 0.0
+    segments_per_minibatch: int | None = None  # 8 easy, 32 otherwise
+    segment_len: int = 8
+    ppo_epochs: int = 3
+    clip_epsilon: float = 0.2
+    gamma: float = 0.99
+    lmbda: float = 0.5
+    critic_coef: float = 1.0
+    entropy_coef: float = 0.0
+    max_grad_norm: float | None = 5.0
+    # GAIL
+    discriminator_lr: float = 1e-3  # what the original actually used (SPEC §6.1); Table 4 says 1e-5
+    discriminator_batch: int = 128
+    reward_form: str = "log_d"
+    normalize_reward: bool = True
+    # auxiliary terms
+    bc: str | None = None
+    bc_coef: float | None = None
+    bc_pretrain_epochs: int = 50
+    mim_coef: float | None = None  # 0.1 easy, 0.01 otherwise
+    # data
+    demos: str | None = None
+    demo_timesteps: int = 10_000
+    # evaluation / logging / checkpoints
+    eval_every: int = 10
+    eval_episodes: int = 100
+    greedy_eval: bool = False
+    checkpoint_every: int = 10
+    logger: str = "csv"
+    threads: int = 1
+    out: str | None = None
+    env_overrides: dict = field(default_factory=dict)
+
+    @property
+    def difficulty(self) -> str:
+        return difficulty_of(self.env)
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> TrainConfig:
+        data = json.loads(text)
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown config fields {unknown}; allowed: {sorted(known)}")
+        return cls(**data)
+
+
+def difficulty_of(preset: str) -> str:
+    cfg = resolve(preset)
+    if cfg.family == "simple_fc":
+        return "human"
+    return {5: "easy", 10: "medium", 20: "hard"}.get(cfg.map_size, "medium")
+
+
+def make_config(env: str = "fc-5x5", algo: str = "mixture", **overrides) -> TrainConfig:
+    """A validated :class:`TrainConfig` for ``env`` / ``algo`` with the original's per-difficulty
+    defaults; ``overrides`` set any field (unknown fields and bad values raise ``ValueError``)."""
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    for k in overrides:
+        if k not in known:
+            raise ValueError(f"unknown config field {k!r}; allowed: {', '.join(sorted(known))}")
+    cfg = TrainConfig(env=env, algo=algo, **{k: v for k, v in overrides.items() if v is not None})
+    return fill_defaults(cfg)
+
+
+def fill_defaults(cfg: TrainConfig) -> TrainConfig:
+    algo = get_algorithm(cfg.algo)
+    env_cfg = resolve(cfg.env, **cfg.env_overrides)  # validates the preset and overrides
+    diff = difficulty_of(cfg.env)
+    family = "fc" if env_cfg.family == "simple_fc" else env_cfg.family
+    easy = diff == "easy"
+    c = dataclasses.replace(cfg)
+    if c.iterations is None:
+        c.iterations = {"easy": 500, "medium": 200, "hard": 200, "human": 250}[diff]
+    if c.width is None:
+        c.width = 64 if easy else 256
+    if c.segments_per_minibatch is None:
+        c.segments_per_minibatch = 8 if easy else 32
+    if c.comm is None:
+        c.comm = algo.comm
+    if c.discriminator is None:
+        c.discriminator = algo.discriminator
+    if c.bc is None:
+        c.bc = ("none" if easy else "online") if algo.bc == "auto" else algo.bc
+    if c.mim_coef is None:
+        c.mim_coef = (0.1 if easy else 0.01) if algo.mim else 0.0
+    table_algo = algo.name if algo.name in ("marl", "nc-ma-gail", "ma-gail", "mixture") else "mixture"
+    if c.lr is None:
+        c.lr = 1e-3 if diff == "human" else 10 ** _LOG_LR[(family, diff)][table_algo]
+    if c.bc_coef is None:
+        c.bc_coef = 0.1 if diff in ("easy", "human") else 10 ** _LOG_BC[(family, diff)][table_algo]
+    if diff == "human" and cfg.weight_decay == 0.0:
+        c.weight_decay = 1e-5  # the user-study optimiser (SPEC §10.2)
+    validate(c)
+    return c
+
+
+def validate(c: TrainConfig) -> None:
+    """Raise ``ValueError`` naming the first bad field and its allowed values."""
+    get_algorithm(c.algo)
+    resolve(c.env, **c.env_overrides)
+    for name, allowed in _CHOICES.items():
+        if getattr(c, name) not in allowed:
+            raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {getattr(c, name)!r}")
+    positive_ints = ("iterations", "frames_per_batch", "num_envs", "width", "discriminator_width",
+                     "segments_per_minibatch", "segment_len", "ppo_epochs", "discriminator_batch",
+                     "eval_every", "eval_episodes", "checkpoint_every", "threads", "demo_timesteps")
+    for name in positive_ints:
+        v = getattr(c, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} must be a positive integer; got {v!r}")
+    if c.frames is not None and (not isinstance(c.frames, int) or c.frames < 1):
+        raise ValueError(f"frames must be a positive integer; got {c.frames!r}")
+    if c.frames_per_batch % c.num_envs:
+        raise ValueError(f"frames_per_batch ({c.frames_per_batch}) must be a multiple of num_envs "
+                         f"({c.num_envs})")
+    if (c.frames_per_batch // c.num_envs) % c.segment_len:
+        raise ValueError(f"frames_per_batch / num_envs ({c.frames_per_batch // c.num_envs}) must be a "
+                         f"multiple of segment_len ({c.segment_len})")
+    for name in ("lr", "discriminator_lr", "bc_coef", "mim_coef", "gamma", "lmbda", "clip_epsilon",
+                 "critic_coef", "entropy_coef", "weight_decay"):
+        v = getattr(c, name)
+        if not isinstance(v, (int, float)) or v < 0 or v != v:
+            raise ValueError(f"{name} must be a non-negative number; got {v!r}")
+    if not 0 < c.gamma <= 1 or not 0 <= c.lmbda <= 1:
+        raise ValueError(f"gamma must be in (0, 1] and lmbda in [0, 1]; got {c.gamma}, {c.lmbda}")
+    if c.max_grad_norm is not None and c.max_grad_norm <= 0:
+        raise ValueError(f"max_grad_norm must be positive or None; got {c.max_grad_norm!r}")
+    algo = get_algorithm(c.algo)
+    if algo.reward == "gail" and c.discriminator == "none":
+        raise ValueError(f"algorithm {c.algo!r} needs a discriminator: mixed, decentralized or centralized")

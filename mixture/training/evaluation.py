@@ -1,0 +1,49 @@
+"""Evaluation in steps-to-finish (SPEC §7.2): N episodes, sampled (or greedy) actions, a failure counts
+as ``max_steps``. The N episodes run as one batched env (``num_envs = N``), each env's first episode."""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import Compose, InitTracker, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from mixture.envs import make
+
+
+def make_policy_env(preset: str, num_envs: int, seed: int, primers=(), **overrides) -> TransformedEnv:
+    """The batched env of ``preset`` with ``InitTracker`` and the policy's primers appended."""
+    env = make(preset, num_envs=num_envs, seed=seed, **overrides)
+    return TransformedEnv(env, Compose(InitTracker(), *primers))
+
+
+@torch.no_grad()
+def evaluate(policy: TensorDictModuleBase, env: TransformedEnv, *, greedy: bool = False) -> dict:
+    """Run every env of ``env`` to the end of its first episode under ``policy``.
+
+    Returns ``{"episode_len_mean", "episode_len_std", "success_rate", "episodes"}`` where a failed
+    episode's length is the time limit (the env truncates it there).
+    """
+    base = env.base_env
+    B, T = base.num_envs, base.config.max_steps
+    mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+    with set_exploration_type(mode):
+        td = env.reset()
+        length = torch.zeros(B, dtype=torch.long)
+        won = torch.zeros(B, dtype=torch.bool)
+        finished = torch.zeros(B, dtype=torch.bool)
+        for _ in range(T):
+            td = policy(td)
+            td, td_next = env.step_and_maybe_reset(td)
+            nxt = td["next"]
+            done = nxt["done"].view(B) & ~finished
+            length = torch.where(done, nxt["episode_len"].view(B), length)
+            won |= done & nxt["won"].view(B)
+            finished |= done
+            if finished.all():
+                break
+            td = td_next
+    length = torch.where(finished, length, torch.full_like(length, T)).float()
+    return {"episode_len_mean": length.mean().item(),
+            "episode_len_std": length.std(unbiased=False).item() if B > 1 else 0.0,
+            "success_rate": won.float().mean().item(), "episodes": B}

@@ -1,0 +1,74 @@
+"""The experts on the real batched envs: smoke-level performance, rollout / collector compatibility."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs import InitTracker, TransformedEnv
+
+from mixture.envs import make
+from mixture.experts import make_expert
+from mixture.experts.evaluate import episode_lengths
+
+#: Paper Table 3 means (steps); the smoke check only asks for the right ballpark, the ±4 % bar is
+#: benchmarks/expert_table.py's job.
+TABLE3_5X5 = {"pp-5x5": 8.573, "pcp-5x5": 9.677, "fc-5x5": 14.439}
+
+
+@pytest.mark.parametrize("preset", list(TABLE3_5X5))
+def test_experts_finish_most_5x5_episodes(preset):
+    lengths, won = episode_lengths(preset, 200, seed=123, return_won=True)
+    assert len(lengths) == 200
+    assert won.mean() >= 0.9
+    assert abs(lengths.mean() / TABLE3_5X5[preset] - 1) < 0.2
+
+
+def test_rollout_with_auto_reset_and_no_break():
+    env = make("pcp-5x5", num_envs=8, seed=0)
+    td = env.rollout(60, make_expert(env, seed=0), break_when_any_done=False)
+    assert td.batch_size == torch.Size([8, 60])
+    for g in env.config.groups:
+        a = td[g, "action"]
+        assert a.dtype == torch.int64 and a.shape == (8, 60, env.config.teams[g])
+    # many episodes finished and were restarted inside the rollout
+    assert td["next", "done"].sum() > 16
+
+
+def test_rollout_breaking_on_done():
+    env = make("fc-5x5", num_envs=4, seed=1)
+    td = env.rollout(80, make_expert(env, seed=1), break_when_any_done=True)
+    assert td["next", "done"][:, -1].any()
+
+
+def test_collector_with_init_tracker_and_comm_env():
+    from torchrl.collectors import Collector
+
+    env = TransformedEnv(make("pp-10x10", num_envs=4, seed=0, comm_size=26), InitTracker())
+    policy = make_expert(env, seed=0)
+    collector = Collector(env, policy, frames_per_batch=4 * 40, total_frames=4 * 80)
+    n_done, lengths = 0, []
+    for batch in collector:
+        done = batch["next", "done"][..., 0]
+        n_done += int(done.sum())
+        lengths += batch["next", "episode_len"][..., 0][done].tolist()
+        assert (batch["predator", "message"] == 0).all()  # the expert does not talk
+    collector.shutdown()
+    assert n_done >= 8
+    assert sum(lengths) / len(lengths) < 30
+
+
+def test_expert_ignores_the_global_state():
+    env = make("fc-10x10", num_envs=6, seed=3)
+    td = env.reset()
+    a = make_expert(env, seed=5)(td.clone())
+    scrambled = td.clone()
+    if "state" in scrambled.keys():
+        scrambled["state"] = torch.rand_like(scrambled["state"])
+    b = make_expert(env, seed=5)(scrambled)
+    for g in env.config.groups:
+        assert torch.equal(a[g, "action"], b[g, "action"])
+
+
+def test_simple_fire_commander_preset():
+    lengths, won = episode_lengths("fc-human-easy", 40, seed=0, return_won=True)
+    assert won.mean() >= 0.9

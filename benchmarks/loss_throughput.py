@@ -1,0 +1,179 @@
+"""Forward + backward time of ``MixTURELoss`` on one 4096-frame batch cut into 8-step segments.
+
+Reproduce:  python benchmarks/loss_throughput.py            (add --reps N, --configs fc-5x5, --quick)
+
+Configurations (SPEC §8.2): FC 5x5 at width 64 and FC 10x10 at width 256, each measured with 1 and 2
+intra-op threads. Variants:
+
+* ``full``  — attention comm + attention MIM + online BC + mixed discriminator: every term on; the
+  policy batch is 512 segments x 8 steps (4096 frames) and the BC batch another 512 x 8 demo segments;
+* ``easy``  — the paper's 5x5 MixTURE (concatenation channel + MLP MIM, lambda_MIM 0.1, no BC).
+
+Prints a table and, as the last line, a JSON record. Target: < 60 ms for FC 5x5 at one thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mixture.envs.presets import resolve  # noqa: E402
+from mixture.modules import (  # noqa: E402
+    AgentGroups,
+    make_critic,
+    make_discriminator,
+    make_mim_decoder,
+    make_policy,
+)
+from mixture.objectives import MixTURELoss  # noqa: E402
+
+VARIANTS = {
+    "full": dict(comm="attention", mim="attention", bc_coef=10**-0.5, mim_coef=0.01),
+    "easy": dict(comm="concat", mim="mlp", bc_coef=0.0, mim_coef=0.1),
+}
+
+
+def segments(
+    spec: AgentGroups, n_seg: int, T: int, hidden: int, gen: torch.Generator, policy: bool
+) -> TensorDict:
+    td = TensorDict({}, [n_seg, T])
+    for g, n in spec.teams.items():
+        sub = {
+            "observation": torch.randn(n_seg, T, n, spec.obs_dims[g], generator=gen),
+            "action": torch.randint(0, spec.n_actions[g], (n_seg, T, n), generator=gen),
+        }
+        if policy:
+            sub.update(
+                rhs=torch.randn(n_seg, T, n, 1, hidden, generator=gen) * 0.1,
+                action_log_prob=-torch.rand(n_seg, T, n, generator=gen) * 2,
+                advantage=torch.randn(n_seg, T, n, 1, generator=gen),
+                value_target=torch.randn(n_seg, T, n, 1, generator=gen),
+            )
+        td[g] = TensorDict(sub, [n_seg, T, n])
+    is_init = torch.zeros(n_seg, T, 1, dtype=torch.bool)
+    is_init[::4, 0] = True
+    td["is_init"] = is_init
+    return td
+
+
+def build(preset: str, width: int, variant: str):
+    spec = AgentGroups.from_config(resolve(preset))
+    v = VARIANTS[variant]
+    loss = MixTURELoss(
+        make_policy(spec, width, v["comm"]),
+        make_critic(spec, width),
+        make_discriminator(spec, "mixed", 64),
+        make_mim_decoder(spec, width, v["mim"]),
+        bc_coef=v["bc_coef"],
+        mim_coef=v["mim_coef"],
+    )
+    return spec, loss
+
+
+def measure(loss, td, expert, reps: int) -> list[float]:
+    def step():
+        loss.zero_grad(set_to_none=True)
+        out = loss(td, expert)
+        sum(val for k, val in out.items() if k.startswith("loss_")).backward()
+
+    step()  # warm-up
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        step()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return times
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--frames", type=int, default=4096)
+    ap.add_argument("--configs", nargs="*", default=["fc-5x5:64", "fc-10x10:256"])
+    ap.add_argument("--variants", nargs="*", default=["full", "easy"])
+    ap.add_argument("--threads", nargs="*", type=int, default=[1, 2])
+    args = ap.parse_args()
+    T = 8
+    n_seg = args.frames // T
+    rows = []
+    for config in args.configs:
+        preset, width = config.split(":") if ":" in config else (config, "64")
+        width = int(width)
+        for variant in args.variants:
+            torch.manual_seed(0)
+            spec, loss = build(preset, width, variant)
+            gen = torch.Generator().manual_seed(0)
+            td = segments(spec, n_seg, T, width, gen, True)
+            expert = segments(spec, n_seg, T, width, gen, False) if loss.bc_coef > 0 or loss.disc else None
+            for threads in args.threads:
+                torch.set_num_threads(threads)
+                reps = args.reps if width <= 64 else max(2, args.reps // 2)
+                ts = measure(loss, td, expert, reps)
+                rows.append(
+                    dict(
+                        preset=preset,
+                        width=width,
+                        variant=variant,
+                        threads=threads,
+                        frames=n_seg * T,
+                        expert_frames=0 if expert is None or loss.bc_coef == 0 else n_seg * T,
+                        median_ms=round(statistics.median(ts), 1),
+                        min_ms=round(min(ts), 1),
+                    )
+                )
+                print(
+                    f"{preset:>9} w{width:<4} {variant:<5} threads={threads}  "
+                    f"median {rows[-1]['median_ms']:8.1f} ms"
+                    f"  min {rows[-1]['min_ms']:8.1f} ms",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    torch.set_num_threads(1)
+    print()
+    print(
+        f"{'preset':>10} {'width':>5} {'variant':>7} {'threads':>7} {'policy fr':>9} {'BC fr':>6} "
+        f"{'median ms':>10} {'min ms':>8}"
+    )
+    for r in rows:
+        print(
+            f"{r['preset']:>10} {r['width']:>5} {r['variant']:>7} {r['threads']:>7} {r['frames']:>9} "
+            f"{r['expert_frames']:>6} {r['median_ms']:>10.1f} {r['min_ms']:>8.1f}"
+        )
+    target = next(
+        (
+            r["median_ms"]
+            for r in rows
+            if r["preset"] == "fc-5x5" and r["threads"] == 1 and r["variant"] == "full"
+        ),
+        None,
+    )
+    print(
+        f"target: FC 5x5, 1 thread < 60 ms -> {target} ms ({'met' if target and target < 60 else 'NOT met'})"
+    )
+    print("reproduce: python benchmarks/loss_throughput.py")
+    print(
+        json.dumps(
+            {
+                "benchmark": "loss_throughput",
+                "torch": torch.__version__,
+                "machine": platform.machine(),
+                "rows": rows,
+                "target_ms": 60,
+                "fc5x5_1thread_full_ms": target,
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

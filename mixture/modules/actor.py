@@ -1,0 +1,134 @@
+"""Per-class recurrent encoder: ``Linear + ReLU -> GRU`` (SPEC §5.3), one parameter set per agent class.
+
+All agents of a class share the weights, so each group costs one batched matmul per layer (no loop over
+agents). The hidden state is handled the TorchRL way:
+
+* **step mode** (collection, default): reads ``(g, "rhs")`` ``[*B, n_g, 1, H]`` (zeros if absent),
+  zeroes it where the root ``"is_init"`` ``[*B, 1]`` is True, runs one GRU step and writes
+  ``(g, "embedding")`` ``[*B, n_g, H]`` and ``("next", g, "rhs")`` ``[*B, n_g, 1, H]``;
+* **recurrent mode** (inside ``torchrl.modules.set_recurrent_mode(True)``, which every ``LossModule``
+  enters): the input is laid out ``[*B, T]`` with time as the **last** batch dim; the stored
+  ``(g, "rhs")`` of step 0 starts each row and the state is zeroed wherever ``is_init`` is True (also in
+  the middle of a row), which is MixTURE's "stored state at segment start, no burn-in" (SPEC §7.1).
+
+``make_tensordict_primer()`` returns the ``TensorDictPrimer`` that registers ``(g, "rhs")`` (with the
+agent dimension) for every group; a collector needs it, otherwise the state silently restarts from zero
+at every step (TORCHRL_NOTES §3.1, pitfall 10.5).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import TensorDictPrimer
+from torchrl.modules import recurrent_mode
+
+from mixture.modules.spec import AgentGroups, check_tensor, ensure_group
+
+
+class _GroupRecurrentEncoder(nn.Module):
+    """``Linear(obs_dim, H) + ReLU -> GRU(H, H)`` of one class."""
+
+    def __init__(self, obs_dim: int, hidden: int) -> None:
+        super().__init__()
+        self.encoder = nn.Linear(obs_dim, hidden)
+        self.gru = nn.GRU(hidden, hidden, num_layers=1, batch_first=True)
+
+    def step(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        g = self.gru
+        return torch._VF.gru_cell(x, h, g.weight_ih_l0, g.weight_hh_l0, g.bias_ih_l0, g.bias_hh_l0)
+
+    def sequence(self, obs: torch.Tensor, h0: torch.Tensor, reset: torch.Tensor | None) -> torch.Tensor:
+        """``obs [M, T, F]``, ``h0 [M, H]`` (already zeroed at step 0 where needed), ``reset [M, T]`` bool
+        or ``None`` (no reset after step 0). Returns the GRU outputs ``[M, T, H]``."""
+        x = torch.relu(self.encoder(obs))
+        if reset is None:
+            y, _ = self.gru(x, h0.unsqueeze(0))
+            return y
+        h, out = h0, []
+        keep = (~reset).unsqueeze(-1).to(x.dtype)
+        for t in range(x.shape[1]):
+            if t:
+                h = h * keep[:, t]
+            h = self.step(x[:, t], h)
+            out.append(h)
+        return torch.stack(out, 1)
+
+
+class RecurrentEncoder(TensorDictModuleBase):
+    """Encoder + GRU of every group (one set of weights per class).
+
+    Keys read: ``(g, "observation")`` ``[*B, n_g, obs_dim_g]`` float, ``(g, "rhs")`` ``[*B, n_g, 1, H]``
+    (optional, zeros), ``"is_init"`` ``[*B, 1]`` bool (optional, no reset).
+    Keys written: ``(g, "embedding")`` ``[*B, n_g, H]`` (the GRU output, i.e. agent i's message ``h_i``)
+    and ``("next", g, "rhs")`` ``[*B, n_g, 1, H]``.
+    """
+
+    def __init__(self, spec: AgentGroups, hidden: int = 64, *, validate: bool = True) -> None:
+        super().__init__()
+        self.spec = spec
+        self.hidden = hidden
+        self.validate = validate
+        self.nets = nn.ModuleDict({g: _GroupRecurrentEncoder(spec.obs_dims[g], hidden) for g in spec.groups})
+        self.in_keys = [k for g in spec.groups for k in ((g, "observation"), (g, "rhs"))] + ["is_init"]
+        self.out_keys = [k for g in spec.groups for k in ((g, "embedding"), ("next", g, "rhs"))]
+
+    def _obs(self, td: TensorDictBase, g: str) -> torch.Tensor:
+        key = (g, "observation")
+        if self.validate:
+            return check_tensor(
+                td,
+                key,
+                (self.spec.teams[g], self.spec.obs_dims[g]),
+                what=type(self).__name__,
+                dtype_float=True,
+            )
+        return td.get(key)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        rec = bool(recurrent_mode())
+        if rec and td.batch_dims == 0:
+            raise ValueError("RecurrentEncoder in recurrent mode needs a [*B, T] TensorDict (time last)")
+        is_init = td.get("is_init", None)
+        for g in self.spec.groups:
+            n, H = self.spec.teams[g], self.hidden
+            net = self.nets[g]
+            obs = self._obs(td, g)
+            rhs = td.get((g, "rhs"), None)
+            if rec:
+                *B, T = td.batch_size
+                M = int(torch.Size(B).numel()) * n
+                if rhs is None:
+                    h0 = obs.new_zeros(M, H)
+                else:
+                    h0 = rhs[..., 0, :, 0, :].reshape(M, H)  # stored state at the first step of each row
+                reset = None
+                if is_init is not None:
+                    ii = is_init[..., 0].unsqueeze(-1).expand(*B, T, n)  # [*B, T, n]
+                    ii = ii.movedim(-2, -1).reshape(M, T)  # [M, T]
+                    h0 = h0 * (~ii[:, 0]).unsqueeze(-1).to(h0.dtype)
+                    if T > 1 and bool(ii[:, 1:].any()):
+                        reset = ii
+                x = obs.movedim(-3, -2).reshape(M, T, obs.shape[-1])  # [*B, n, T, F] -> [M, T, F]
+                y = net.sequence(x, h0, reset)  # [M, T, H]
+                y = y.reshape(*B, n, T, H).movedim(-2, -3)  # [*B, T, n, H]
+            else:
+                h = obs.new_zeros(*obs.shape[:-1], H) if rhs is None else rhs[..., 0, :]
+                if is_init is not None:
+                    h = h * (~is_init).unsqueeze(-1).to(h.dtype)
+                x = torch.relu(net.encoder(obs))
+                y = net.step(x.reshape(-1, H), h.reshape(-1, H)).reshape(*obs.shape[:-1], H)
+            td.set((g, "embedding"), y)
+            ensure_group(td, ("next",), g, n)  # the group sub-td needs the agent dim (pitfall 10.4)
+            td.set(("next", g, "rhs"), y.unsqueeze(-2))
+        return td
+
+    def make_tensordict_primer(self) -> TensorDictPrimer:
+        """Primer writing zero ``(g, "rhs")`` ``[n_g, 1, H]`` for every group at reset."""
+        specs = {
+            g: Composite(rhs=Unbounded((n, 1, self.hidden)), shape=(n,)) for g, n in self.spec.teams.items()
+        }
+        return TensorDictPrimer(Composite(specs), expand_specs=True, reset_key="_reset")

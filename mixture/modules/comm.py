@@ -1,0 +1,102 @@
+"""Communication between agents at the same timestep, after the GRU (SPEC §5.4, §5.5).
+
+Each module reads every group's ``(g, "embedding")`` ``[*B, n_g, H]`` (the messages ``h_j``) and writes
+``(g, "comm_embedding")`` ``[*B, n_g, out_features]``, the input of the action heads.
+
+* ``AttentionComm``: one 2-head ``nn.MultiheadAttention`` and one ``LayerNorm`` shared by all classes over
+  all agents of all groups, ``E = LayerNorm(H + ReLU(MHA(H, H, H)))``; no positional / identity embedding,
+  so it is permutation-equivariant. Cost O(n^2) in the number of agents.
+* ``ConcatComm``: the fully-connected channel; agent i's head reads ``[h_j for j != i] ++ [h_i]`` with the
+  other agents of each class in a random order at every call (SPEC §5.1); ``out_features = n_agents * H``.
+* ``NoComm``: ``comm_embedding = embedding``.
+
+All are differentiable: agent i's loss reaches agent j's encoder and GRU.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+
+from mixture.modules.shuffle import ClassGather
+from mixture.modules.spec import AgentGroups
+
+
+class _CommBase(TensorDictModuleBase):
+    out_features: int
+
+    def __init__(self, spec: AgentGroups, hidden: int) -> None:
+        super().__init__()
+        self.spec = spec
+        self.hidden = hidden
+        self.in_keys = [(g, "embedding") for g in spec.groups]
+        self.out_keys = [(g, "comm_embedding") for g in spec.groups]
+
+
+class NoComm(_CommBase):
+    """No communication: ``(g, "comm_embedding") = (g, "embedding")``."""
+
+    def __init__(self, spec: AgentGroups, hidden: int) -> None:
+        super().__init__(spec, hidden)
+        self.out_features = hidden
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        for g in self.spec.groups:
+            td.set((g, "comm_embedding"), td.get((g, "embedding")))
+        return td
+
+
+class AttentionComm(_CommBase):
+    """``LayerNorm(h + ReLU(MHA(h)))`` over all agents of all groups at one timestep (shared by classes)."""
+
+    def __init__(self, spec: AgentGroups, hidden: int, num_heads: int = 2) -> None:
+        super().__init__(spec, hidden)
+        if hidden % num_heads:
+            raise ValueError(f"hidden width {hidden} is not divisible by num_heads={num_heads}")
+        self.attention = nn.MultiheadAttention(hidden, num_heads, batch_first=True)
+        self.norm = nn.LayerNorm(hidden)
+        self.out_features = hidden
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        hs = [td.get((g, "embedding")) for g in self.spec.groups]
+        h = torch.cat(hs, dim=-2) if len(hs) > 1 else hs[0]  # [*B, N, H]
+        lead = h.shape[:-2]
+        flat = h.reshape(-1, *h.shape[-2:])
+        att, _ = self.attention(flat, flat, flat, need_weights=False)
+        e = self.norm(flat + torch.relu(att)).reshape(*lead, *h.shape[-2:])
+        for g, part in zip(self.spec.groups, e.split(list(self.spec.teams.values()), dim=-2)):
+            td.set((g, "comm_embedding"), part)
+        return td
+
+
+class ConcatComm(_CommBase):
+    """Fully-connected channel: agent i reads ``[h_j, j != i (within-class shuffled)] ++ [h_i]``."""
+
+    def __init__(self, spec: AgentGroups, hidden: int, *, shuffle: bool = True) -> None:
+        super().__init__(spec, hidden)
+        self.gather = nn.ModuleDict(
+            {g: ClassGather(spec.teams, g, include_self=False, shuffle=shuffle) for g in spec.groups}
+        )
+        self.out_features = spec.n_agents * hidden
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        hs = {g: td.get((g, "embedding")) for g in self.spec.groups}
+        for g in self.spec.groups:
+            if self.spec.n_agents == 1:
+                td.set((g, "comm_embedding"), hs[g])
+                continue
+            others = self.gather[g](hs)  # [*B, n_g, (N-1) H]
+            td.set((g, "comm_embedding"), torch.cat([others, hs[g]], dim=-1))
+        return td
+
+
+COMM_TYPES = {"attention": AttentionComm, "concat": ConcatComm, "none": NoComm}
+
+
+def make_comm(kind: str, spec: AgentGroups, hidden: int, **kwargs) -> _CommBase:
+    """``kind`` in ``"attention" | "concat" | "none"``."""
+    if kind not in COMM_TYPES:
+        raise ValueError(f"unknown comm {kind!r}; choose one of {sorted(COMM_TYPES)}")
+    return COMM_TYPES[kind](spec, hidden, **kwargs)

@@ -1,0 +1,129 @@
+"""The recurrent multi-agent policy: encoder + GRU per class -> communication -> heads -> sampler.
+
+``make_policy(spec, width=64, comm="attention")`` returns a ``MixturePolicy``, a ``TensorDictSequential``
+that a TorchRL ``Collector`` / ``env.rollout`` can run step by step. Build its primer with
+``policy.make_tensordict_primer()`` (append it to the env, together with ``InitTracker``).
+
+Keys read: ``(g, "observation")``, ``(g, "rhs")``, ``"is_init"``.
+Keys written: ``(g, "embedding")`` (GRU output ``h_i``), ``(g, "comm_embedding")``, ``(g, "logits")``
+[``(g, "message_logits")``], ``(g, "action")`` [``(g, "message")``], ``(g, "action_log_prob")``,
+``("next", g, "rhs")``.
+
+Inside a ``LossModule`` (recurrent mode) ``policy.evaluate(td)`` recomputes the logits over ``[B, T]``
+segments without sampling; ``policy.log_prob(td)`` gives the stored actions' joint log-probabilities.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.envs import TensorDictPrimer
+
+from mixture.modules.actor import RecurrentEncoder
+from mixture.modules.comm import make_comm
+from mixture.modules.heads import CategoricalSampler, GroupHeads, joint_log_prob
+from mixture.modules.spec import AgentGroups
+
+
+class MixturePolicy(TensorDictSequential):
+    """``TensorDictSequential(RecurrentEncoder, comm, GroupHeads, CategoricalSampler)``."""
+
+    _owns_tensordict_primers = True  # get_primers_from_module: use our primer, do not collect children twice
+
+    def __init__(
+        self,
+        spec: AgentGroups,
+        encoder: RecurrentEncoder,
+        comm,
+        heads: GroupHeads,
+        sampler: CategoricalSampler,
+    ) -> None:
+        super().__init__(encoder, comm, heads, sampler)
+        self.spec = spec
+
+    @property
+    def encoder(self) -> RecurrentEncoder:
+        return self.module[0]
+
+    @property
+    def comm(self):
+        return self.module[1]
+
+    @property
+    def heads(self) -> GroupHeads:
+        return self.module[2]
+
+    @property
+    def hidden(self) -> int:
+        return self.encoder.hidden
+
+    def evaluate(self, td: TensorDictBase) -> TensorDictBase:
+        """Run encoder, comm and heads (no sampling) in place; returns ``td``."""
+        for m in list(self.module)[:-1]:
+            td = m(td)
+        return td
+
+    def log_prob(
+        self,
+        td: TensorDictBase,
+        actions: TensorDictBase | None = None,
+        *,
+        with_entropy: bool = False,
+        action_key: str = "action",
+        message_key: str = "message",
+    ) -> dict[str, tuple[torch.Tensor, torch.Tensor | None]]:
+        """``{g: (log_prob [*B, n_g], entropy or None)}`` of the actions stored in ``actions`` (default
+        ``td``) under the logits of ``td`` (written by ``evaluate``)."""
+        return {
+            g: joint_log_prob(
+                td,
+                self.spec,
+                g,
+                actions=actions,
+                action_key=action_key,
+                message_key=message_key,
+                with_entropy=with_entropy,
+                what=type(self).__name__,
+            )
+            for g in self.spec.groups
+        }
+
+    def make_tensordict_primer(self) -> TensorDictPrimer:
+        return self.encoder.make_tensordict_primer()
+
+
+def make_policy(
+    spec,
+    width: int = 64,
+    comm: str = "attention",
+    *,
+    num_heads: int = 2,
+    shuffle: bool = True,
+    message_head: bool | None = None,
+    validate: bool = True,
+) -> MixturePolicy:
+    """Build the per-class recurrent policy.
+
+    Args:
+        spec: ``AgentGroups``, an ``EnvConfig`` or a preset name.
+        width: encoder / GRU / attention width (64 for 5x5, 256 for 10x10 and 20x20; SPEC §8.2).
+        comm: ``"attention"`` (MixTURE medium/hard, BC+DC), ``"concat"`` (MixTURE easy) or ``"none"``
+            (MARL / MA-GAIL baselines).
+        num_heads: attention heads (2).
+        shuffle: within-class permutation in the concatenation channel (SPEC §5.1).
+        message_head: add the discrete message head; default: iff ``spec.comm_size``.
+        validate: check input keys, shapes and finiteness (clear errors).
+    """
+    spec = AgentGroups.coerce(spec)
+    if message_head is False and spec.comm_size:
+        spec = AgentGroups(spec.teams, spec.obs_dims, spec.n_actions, None)
+    elif message_head and not spec.comm_size:
+        raise ValueError("message_head=True needs spec.comm_size (the env's message count)")
+    kwargs = (
+        {"num_heads": num_heads} if comm == "attention" else {"shuffle": shuffle} if comm == "concat" else {}
+    )
+    encoder = RecurrentEncoder(spec, width, validate=validate)
+    channel = make_comm(comm, spec, width, **kwargs)
+    heads = GroupHeads(spec, channel.out_features)
+    return MixturePolicy(spec, encoder, channel, heads, CategoricalSampler(spec))

@@ -1,0 +1,62 @@
+"""Small helpers shared by the losses: masks and per-agent reductions."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+
+from mixture.modules.spec import MissingKeyError
+
+
+def read_mask(td: TensorDictBase, key: NestedKey | None) -> torch.Tensor | None:
+    """The validity mask ``[*B]`` bool (padded steps of short segments are False), or ``None``."""
+    if key is None:
+        return None
+    mask = td.get(key, None)
+    if mask is None:
+        return None
+    if tuple(mask.shape) != tuple(td.batch_size):
+        raise ValueError(
+            f"mask {key!r} has shape {tuple(mask.shape)}, expected the batch {tuple(td.batch_size)}"
+        )
+    return mask.bool()
+
+
+def agent_mean(x: torch.Tensor, mask: torch.Tensor | None, batch_dims: int) -> torch.Tensor:
+    """Mean of ``x [*B, n, *F]`` over the batch dims (and features), per agent: returns ``[n]``."""
+    if x.dim() > batch_dims + 1:
+        x = x.flatten(batch_dims + 1).mean(-1)
+    if mask is None:
+        return x.flatten(0, batch_dims - 1).mean(0) if batch_dims else x
+    m = mask.reshape(*mask.shape, *([1] * (x.dim() - mask.dim()))).to(x.dtype)
+    total = (x * m).flatten(0, batch_dims - 1).sum(0)
+    return total / m.flatten(0, batch_dims - 1).sum(0).clamp_min(1.0)
+
+
+def agent_standardize(x: torch.Tensor, mask: torch.Tensor | None, batch_dims: int, eps: float = 1e-8):
+    """``(x - mean) / (std + eps)`` per agent over the (valid) batch entries; ``x [*B, n]``.
+
+    ``std`` is the unbiased sample std (``torch.std``)."""
+    mean = agent_mean(x, mask, batch_dims)
+    if mask is None:
+        std = (
+            x.flatten(0, batch_dims - 1).std(0)
+            if x.flatten(0, batch_dims - 1).shape[0] > 1
+            else torch.zeros_like(mean)
+        )
+    else:
+        m = mask.reshape(*mask.shape, 1).to(x.dtype)
+        cnt = m.flatten(0, batch_dims - 1).sum(0)
+        var = (((x - mean) ** 2) * m).flatten(0, batch_dims - 1).sum(0) / (cnt - 1).clamp_min(1.0)
+        std = var.sqrt()
+    return (x - mean) / (std + eps)
+
+
+def require(td: TensorDictBase | None, key: NestedKey, what: str) -> torch.Tensor:
+    if td is None:
+        raise MissingKeyError(f"{what}: no input TensorDict")
+    value = td.get(key, None)
+    if value is None:
+        raise MissingKeyError(f"{what}: missing key {key!r} in the input TensorDict")
+    return value

@@ -1,0 +1,64 @@
+"""Behavioural cloning of integer expert actions over recurrent segments (SPEC §7.3, §7.4).
+
+``loss_bc = coef * sum_i mean_t(-log pi_i(a_t [, m_t] | history))`` over every agent of every group, the
+policy re-run in recurrent mode over ``[B, T]`` demo segments. TorchRL's own ``BCLoss`` cannot do this
+with integer actions of a ``ProbabilisticActor`` (TORCHRL_NOTES §4.3).
+
+Demos carry no hidden state: a missing ``(g, "rhs")`` starts each segment from zeros; ``"is_init"``
+marks episode starts. To carry the state from segment to segment (the original ``BCTrainer``), copy
+``("next", g, "rhs")`` of a segment's last step into the next segment's ``(g, "rhs")``, detached; this
+re-implementation keeps the BC state independent of the PPO minibatch (fixing SPEC §7.4 [BUG]).
+
+Keys read: ``(g, "observation")``, ``(g, "action")`` [``(g, "message")``], optional ``(g, "rhs")``,
+``"is_init"``, ``("collector", "mask")``. Output: ``loss_bc``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+
+from mixture.modules.policy import MixturePolicy
+from mixture.objectives._utils import agent_mean, read_mask
+
+
+class BCLoss(LossModule):
+    """Negative log-likelihood of the expert's integer actions (and messages)."""
+
+    @dataclass
+    class _AcceptedKeys:
+        action: str = "action"
+        message: str = "message"
+        mask: NestedKey = ("collector", "mask")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
+    def __init__(self, policy: MixturePolicy, coef: float = 1.0) -> None:
+        super().__init__()
+        self.policy, self.coef = policy, coef
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def terms(self, td: TensorDictBase, evaluated: TensorDictBase) -> dict[str, torch.Tensor]:
+        keys = self.tensor_keys
+        mask = read_mask(td, keys.mask)
+        total = None
+        for lp, _ in self.policy.log_prob(
+            evaluated, td, action_key=keys.action, message_key=keys.message
+        ).values():
+            nll = -agent_mean(lp, mask, td.batch_dims).sum()
+            total = nll if total is None else total + nll
+        return {"loss_bc": self.coef * total}
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """``tensordict``: expert ``[B, T]`` segments (time last)."""
+        if tensordict.batch_dims < 1:
+            raise ValueError("BCLoss needs [B, T] demo segments (time last)")
+        evaluated = self.policy.evaluate(tensordict.copy())
+        return TensorDict(self.terms(tensordict, evaluated), batch_size=[])

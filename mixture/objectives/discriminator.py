@@ -1,0 +1,123 @@
+"""Discriminator loss, paper eq. 1: expert -> 1, policy -> 0 (SPEC §6.1).
+
+``loss_discriminator = BCE(D(expert), 1) + BCE(D(policy), 0)`` with logits, each term the mean over all
+samples and all agents (the per-agent predictions of every group are pooled before the mean, as the
+original). Optional WGAN-GP style gradient penalty ``gp_coef * mean((||grad_x D(x_hat)|| - 1)^2)`` on
+inputs interpolated between expert and policy samples.
+
+The discriminator is feed-forward: any batch shape works (flat transitions or ``[B, T]`` segments).
+Expert samples are read from ``tensordict["expert"]`` (same batch as the policy samples) or given as the
+second argument ``loss(policy_td, expert_td)`` (any batch).
+
+Learning rate — bug fix: the original's mixed and decentralised discriminators ignored their ``lr``
+(1e-5 in every script) and trained at Adam's default 1e-3 (SPEC §6.1 [BUG]). ``make_optimizer(lr)``
+builds an Adam over the discriminator parameters with the ``lr`` given; pass ``lr=1e-3`` to replicate
+what the paper's numbers actually used.
+
+Keys read: the discriminator's in_keys at the root of both tds, optional ``("collector", "mask")``.
+Outputs: ``loss_discriminator`` [, ``loss_gradient_penalty``], diagnostics ``d_expert``, ``d_policy``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torch.nn import functional as F
+from torchrl.objectives import LossModule
+
+from mixture.modules.discriminator import Discriminator
+from mixture.modules.spec import MissingKeyError
+from mixture.objectives._utils import read_mask
+
+
+def _pooled(logits: dict[str, torch.Tensor], mask: torch.Tensor | None, batch_dims: int):
+    """Concatenate every agent's logit into ``[M]`` (and the matching validity weights)."""
+    flat, weights = [], []
+    for z in logits.values():
+        z = z.squeeze(-1)  # [*B, n]
+        flat.append(z.reshape(-1))
+        if mask is not None:
+            weights.append(mask.unsqueeze(-1).expand_as(z).reshape(-1).to(z.dtype))
+    z = torch.cat(flat)
+    w = torch.cat(weights) if mask is not None else None
+    return z, w
+
+
+def _bce(z: torch.Tensor, target: float, w: torch.Tensor | None) -> torch.Tensor:
+    loss = F.binary_cross_entropy_with_logits(z, torch.full_like(z, target), reduction="none")
+    return loss.mean() if w is None else (loss * w).sum() / w.sum().clamp_min(1.0)
+
+
+class DiscriminatorLoss(LossModule):
+    """GAIL discriminator loss (eq. 1) with an optional gradient penalty; trained with its own optimiser."""
+
+    @dataclass
+    class _AcceptedKeys:
+        expert: NestedKey = "expert"
+        mask: NestedKey = ("collector", "mask")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
+    def __init__(self, discriminator: Discriminator, *, gp_coef: float = 0.0) -> None:
+        super().__init__()
+        self.discriminator, self.gp_coef = discriminator, gp_coef
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def make_optimizer(self, lr: float = 1e-5, **kwargs) -> torch.optim.Adam:
+        """Adam over the discriminator parameters, honouring ``lr`` (the original did not, SPEC §6.1)."""
+        return torch.optim.Adam(self.discriminator.parameters(), lr=lr, **kwargs)
+
+    def terms(self, policy: TensorDictBase, expert: TensorDictBase) -> dict[str, torch.Tensor]:
+        d = self.discriminator
+        f_pol, f_exp = d.features(policy), d.features(expert)
+        z_pol, w_pol = _pooled(d.logits(f_pol), read_mask(policy, self.tensor_keys.mask), policy.batch_dims)
+        z_exp, w_exp = _pooled(d.logits(f_exp), read_mask(expert, self.tensor_keys.mask), expert.batch_dims)
+        loss = _bce(z_exp, 1.0, w_exp) + _bce(z_pol, 0.0, w_pol)
+        out = {
+            "loss_discriminator": loss,
+            "d_expert": torch.sigmoid(z_exp.detach()).mean(),
+            "d_policy": torch.sigmoid(z_pol.detach()).mean(),
+        }
+        if self.gp_coef > 0:
+            out["loss_gradient_penalty"] = self.gp_coef * self._gradient_penalty(f_exp, f_pol)
+        return out
+
+    def _gradient_penalty(
+        self, f_exp: dict[str, torch.Tensor], f_pol: dict[str, torch.Tensor]
+    ) -> torch.Tensor:
+        mixed = {}
+        for k in f_exp:
+            a = f_exp[k].reshape(-1, *f_exp[k].shape[-2:]).detach()
+            b = f_pol[k].reshape(-1, *f_pol[k].shape[-2:]).detach()
+            m = min(a.shape[0], b.shape[0])
+            eps = torch.rand(m, 1, 1, dtype=a.dtype, device=a.device)
+            mixed[k] = (eps * a[:m] + (1 - eps) * b[:m]).requires_grad_(True)
+        d = self.discriminator
+        if d.kind == "centralized":  # one logit per sample (logits() broadcasts it to every agent)
+            total = d.nets["_joint"](mixed["_joint"]).sum()
+        else:
+            total = sum(v.sum() for v in d.logits(mixed).values())
+        grads = torch.autograd.grad(total, list(mixed.values()), create_graph=True)
+        norms = torch.cat([gr.norm(dim=-1).reshape(-1) for gr in grads])
+        return ((norms - 1) ** 2).mean()
+
+    def forward(self, tensordict: TensorDictBase, expert: TensorDictBase | None = None) -> TensorDictBase:
+        if expert is None:
+            expert = tensordict.get(self.tensor_keys.expert, None)
+            if expert is None:
+                raise MissingKeyError(
+                    f"DiscriminatorLoss: no expert data: pass loss(policy_td, expert_td) or put "
+                    f"the demos under {self.tensor_keys.expert!r}"
+                )
+        policy = (
+            tensordict.exclude(self.tensor_keys.expert)
+            if self.tensor_keys.expert in tensordict.keys()
+            else tensordict
+        )
+        return TensorDict(self.terms(policy, expert), batch_size=[])

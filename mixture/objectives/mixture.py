@@ -1,0 +1,195 @@
+"""``MixTURELoss``: GAIL/PPO + lambda_BC * BC + lambda_MIM * MIM in one ``LossModule`` (paper eq. 2/4).
+
+``forward(td, expert=None)`` returns (batch ``[]``):
+
+* ``loss_objective``, ``loss_critic`` [, ``loss_entropy``] — PPO on the policy segments ``td`` ``[B, T]``
+  (rewards already written by ``GAILReward`` + ``RewardNormalizer`` and advantages by
+  ``compute_advantage``);
+* ``loss_bc`` — ``bc_coef *`` NLL of the expert segments;
+* ``loss_mim`` — ``mim_coef *`` message reconstruction on the policy segments;
+* ``loss_discriminator`` — eq. 1 on the same policy and expert samples, for the discriminator's **own**
+  optimiser (``make_optimizers``); the discriminator's inputs are data, so its loss reaches no policy
+  parameter and the other terms reach no discriminator parameter: summing every ``loss_*`` and calling
+  ``backward`` once is correct as long as the two optimisers step their own parameters.
+
+Schedule note: the original trains the discriminator once per iteration, in 128 + 128 transition
+minibatches, *before* the PPO epochs (SPEC §6.1, §11 #7). Inside this loss it is updated at every PPO
+minibatch (3 epochs); to follow the original schedule set ``discriminator_coef=0`` and run a
+``DiscriminatorLoss`` on its own loop.
+
+Expert segments come from ``td["expert"]`` (same batch as ``td``) or the ``expert`` argument (any number
+of segments, same T). A coefficient at 0 (or a missing decoder / discriminator / expert batch) removes
+the term **and its computation**. When BC is on, the policy runs once on the policy and expert segments
+concatenated along the batch (each row is an independent sequence, so this is exact).
+
+Fixes relative to the original (SPEC §5.7, §6.1): every module — attention, LayerNorm, MIM decoder,
+discriminator — is a submodule of this loss and gets gradients in one step (``test_every_parameter_
+gets_a_gradient``); ``make_optimizers`` honours the discriminator learning rate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+
+from mixture.modules.critic import CentralCritic
+from mixture.modules.discriminator import Discriminator
+from mixture.modules.policy import MixturePolicy
+from mixture.objectives.bc import BCLoss
+from mixture.objectives.discriminator import DiscriminatorLoss
+from mixture.objectives.mim import MIMLoss
+from mixture.objectives.ppo import PPOLoss
+
+
+class MixTURELoss(LossModule):
+    """Composite loss of MixTURE (and, with other coefficients / modules, of every baseline).
+
+    Args:
+        policy, critic: the ``MixturePolicy`` and ``CentralCritic``.
+        discriminator: optional ``Discriminator`` (``loss_discriminator``).
+        mim_decoder: optional MIM decoder (``loss_mim``).
+        bc_coef: lambda_BC (10^-1 .. 10^-0.5 in the paper; 0 disables BC).
+        mim_coef: lambda_MIM (0.1 easy, 0.01 medium/hard; 0 disables MIM).
+        discriminator_coef: weight of ``loss_discriminator`` (0 disables it here).
+        clip_epsilon, critic_coef, entropy_coef, gamma, lmbda: PPO (0.2, 1, 0, 0.99, 0.5).
+        gp_coef: discriminator gradient penalty (0).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        expert: NestedKey = "expert"
+        action: str = "action"
+        message: str = "message"
+        sample_log_prob: str = "action_log_prob"
+        value: str = "state_value"
+        advantage: str = "advantage"
+        value_target: str = "value_target"
+        reward: str = "reward"
+        done: str = "done"
+        terminated: str = "done"
+        mask: NestedKey = ("collector", "mask")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
+    def __init__(
+        self,
+        policy: MixturePolicy,
+        critic: CentralCritic,
+        discriminator: Discriminator | None = None,
+        mim_decoder=None,
+        *,
+        bc_coef: float = 0.1,
+        mim_coef: float = 0.01,
+        discriminator_coef: float = 1.0,
+        clip_epsilon: float = 0.2,
+        critic_coef: float = 1.0,
+        entropy_coef: float = 0.0,
+        gamma: float = 0.99,
+        lmbda: float = 0.5,
+        gp_coef: float = 0.0,
+    ) -> None:
+        super().__init__()
+        self.policy, self.critic = policy, critic
+        self.ppo = PPOLoss(
+            policy,
+            critic,
+            clip_epsilon=clip_epsilon,
+            critic_coef=critic_coef,
+            entropy_coef=entropy_coef,
+            gamma=gamma,
+            lmbda=lmbda,
+        )
+        self.bc = BCLoss(policy, bc_coef)
+        self.mim = MIMLoss(policy, mim_decoder, mim_coef) if mim_decoder is not None else None
+        self.disc = DiscriminatorLoss(discriminator, gp_coef=gp_coef) if discriminator is not None else None
+        self.bc_coef, self.mim_coef, self.discriminator_coef = bc_coef, mim_coef, discriminator_coef
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        keys = {k: v for k, v in kwargs.items()}
+        ppo_keys = {k: v for k, v in keys.items() if k in PPOLoss._AcceptedKeys.__dataclass_fields__}
+        if ppo_keys:
+            self.ppo.set_keys(**ppo_keys)
+        for sub, names in (
+            (self.bc, ("action", "message", "mask")),
+            (self.mim, ("mask",)),
+            (self.disc, ("expert", "mask")),
+        ):
+            if sub is not None:
+                chosen = {k: v for k, v in keys.items() if k in names}
+                if chosen:
+                    sub.set_keys(**chosen)
+
+    @property
+    def discriminator(self) -> Discriminator | None:
+        return None if self.disc is None else self.disc.discriminator
+
+    def compute_advantage(self, td: TensorDictBase) -> TensorDictBase:
+        """GAE on the collected ``[*E, T]`` batch (see ``PPOLoss.compute_advantage``)."""
+        return self.ppo.compute_advantage(td)
+
+    value_estimator = compute_advantage
+
+    def discriminator_parameters(self) -> list[torch.nn.Parameter]:
+        return [] if self.disc is None else list(self.disc.discriminator.parameters())
+
+    def policy_parameters(self) -> list[torch.nn.Parameter]:
+        """Every trainable parameter except the discriminator's (policy, comm, critic, MIM decoder)."""
+        skip = {id(p) for p in self.discriminator_parameters()}
+        seen, out = set(), []
+        for p in self.parameters():
+            if id(p) not in skip and id(p) not in seen:
+                seen.add(id(p))
+                out.append(p)
+        return out
+
+    def make_optimizers(self, lr: float = 1e-3, discriminator_lr: float = 1e-5, **kwargs):
+        """``(Adam(policy_parameters, lr), Adam(discriminator, discriminator_lr) or None)``; both honour
+        their lr (the original discriminators silently used 1e-3, SPEC §6.1)."""
+        pol = torch.optim.Adam(self.policy_parameters(), lr=lr, **kwargs)
+        dis = torch.optim.Adam(self.discriminator_parameters(), lr=discriminator_lr) if self.disc else None
+        return pol, dis
+
+    def _evaluate(self, td: TensorDictBase, expert: TensorDictBase | None):
+        """One policy forward over policy (+ expert) segments; returns the two evaluated tds."""
+        if expert is None:
+            return self.policy.evaluate(td.copy()), None
+        if expert.batch_size[-1:] != td.batch_size[-1:] or expert.batch_dims != td.batch_dims:
+            return self.policy.evaluate(td.copy()), self.policy.evaluate(expert.copy())
+        keys = list(self.policy.encoder.in_keys)
+        a = td.select(*keys, strict=False)
+        b = expert.select(*keys, strict=False)
+        for key in keys:  # demos usually have no stored state: zeros (and no reset flag: False)
+            if (key in a.keys(True)) != (key in b.keys(True)):
+                src, dst = (a, b) if key in a.keys(True) else (b, a)
+                v = src.get(key)
+                dst.set(key, v.new_zeros(*dst.batch_size, *v.shape[src.batch_dims :]))
+        both = self.policy.evaluate(torch.cat([a, b], 0))
+        n = td.batch_size[0]
+        return both[:n], both[n:]
+
+    def forward(self, tensordict: TensorDictBase, expert: TensorDictBase | None = None) -> TensorDictBase:
+        """``tensordict``: policy segments ``[B, T]``; ``expert``: demo segments ``[B', T]`` (optional)."""
+        if tensordict.batch_dims < 1:
+            raise ValueError("MixTURELoss needs [B, T] segments (time last)")
+        key = self.tensor_keys.expert
+        if expert is None and key in tensordict.keys():
+            expert = tensordict.get(key)
+        policy_td = tensordict.exclude(key) if key in tensordict.keys() else tensordict
+        use_bc = self.bc_coef > 0 and expert is not None
+        use_disc = self.disc is not None and self.discriminator_coef > 0 and expert is not None
+        evaluated, evaluated_expert = self._evaluate(policy_td, expert if use_bc else None)
+        out = self.ppo.terms(policy_td, evaluated)
+        if use_bc:
+            out.update(self.bc.terms(expert, evaluated_expert))
+        if self.mim is not None and self.mim_coef > 0:
+            out.update(self.mim.terms(policy_td, evaluated))
+        if use_disc:
+            d = self.disc.terms(policy_td, expert)
+            d["loss_discriminator"] = self.discriminator_coef * d["loss_discriminator"]
+            out.update(d)
+        return TensorDict(out, batch_size=[])

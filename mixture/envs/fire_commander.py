@@ -38,6 +38,8 @@ class FireCommanderEnv(GridEnv):
     """
 
     target_name = "fire"
+    state_names = (*GridEnv.state_names, "fx", "fy", "alive", "spread", "wind_speed", "wind_dir",
+                   "num_extinguished")
     target_glyph = "*"
     target_color = (230, 50, 30)
 

@@ -147,6 +147,25 @@ class GridEnv(EnvBase):
         """Extra per-env metrics (name -> spec of shape ``[B, 1]``)."""
         return {}
 
+    # ------------------------------------------------------------------ state
+    #: Names of the tensors that make up the simulation state (subclasses extend it).
+    state_names: tuple[str, ...] = ("x", "y", "t", "won", "target", "messages")
+
+    def get_env_state(self) -> dict[str, torch.Tensor]:
+        """A copy of the whole simulation state (agents, targets, messages, RNG streams), for checkpoints.
+
+        ``set_env_state`` of this dict makes the env continue exactly where it was."""
+        state = {n: getattr(self, n).clone() for n in self.state_names}
+        state["rng"] = self.rng.state_dict()
+        return state
+
+    def set_env_state(self, state: dict) -> None:
+        for n in self.state_names:
+            if n not in state:
+                raise KeyError(f"env state lacks {n!r} (saved from another env type?)")
+            getattr(self, n).copy_(state[n])
+        self.rng.load_state_dict(state["rng"])
+
     # ------------------------------------------------------------------ seeding
     @staticmethod
     def _default_seed() -> int:

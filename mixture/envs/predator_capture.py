@@ -20,6 +20,8 @@ class PredatorCaptureEnv(PredatorPreyEnv):
     yet captured). Extra output ``"num_captured"`` ``[B, 1]``.
     """
 
+    state_names = (*PredatorPreyEnv.state_names, "captured")
+
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         s, e = self.slices["capture"]

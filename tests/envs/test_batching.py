@@ -76,3 +76,16 @@ def test_partial_reset_leaves_other_envs_untouched():
         assert (after[keep] == before[n][keep]).all(), n
     assert env.t[1] == 0 and td["episode_len"][1].item() == 0
     assert (env.rng.counters[[0, 2, 3]] == counters[[0, 2, 3]]).all()
+
+
+def test_env_state_round_trip_continues_identically():
+    torch.manual_seed(0)
+    env = make("fc-10x10", num_envs=3, seed=4)
+    env.rollout(7, break_when_any_done=False)
+    saved = env.get_env_state()
+    torch.manual_seed(1)
+    a = env.rollout(20, break_when_any_done=False, auto_reset=False, tensordict=env._output(None))
+    env.set_env_state(saved)
+    torch.manual_seed(1)
+    b = env.rollout(20, break_when_any_done=False, auto_reset=False, tensordict=env._output(None))
+    assert (a == b).all()

@@ -1,0 +1,129 @@
+"""``mixture train``, ``mixture eval`` and ``mixture plot``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _add_override(p, name, type_, help_):
+    p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=type_, default=None, help=help_)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from mixture.algorithms import list_algorithms
+
+    p = sub.add_parser("train", help="train MixTURE or a baseline from demonstrations on a preset")
+    p.add_argument("--env", required=True, help="preset name (see `mixture envs`)")
+    p.add_argument("--algo", default="mixture", help=f"one of {', '.join(list_algorithms())}")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=None, help="total env frames (default: the difficulty's "
+                   "iterations x 4096)")
+    p.add_argument("--out", default=None, help="run directory (default runs/<algo>_<env>_s<seed>)")
+    p.add_argument("--logger", choices=["csv", "tensorboard", "wandb"], default="csv")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--demos", default=None, help="demonstration dataset (default: generate and cache the "
+                   "expert's)")
+    p.add_argument("--discriminator", choices=["mixed", "decentralized", "centralized"], default=None)
+    p.add_argument("--comm", choices=["attention", "concat", "none"], default=None)
+    p.add_argument("--bc", choices=["online", "offline", "none"], default=None)
+    _add_override(p, "mim_coef", float, "lambda_MIM (0 removes the MIM term)")
+    _add_override(p, "bc_coef", float, "lambda_BC")
+    _add_override(p, "iterations", int, "PPO iterations (BC epochs for bc-dc)")
+    _add_override(p, "lr", float, "policy / critic learning rate")
+    _add_override(p, "discriminator_lr", float, "discriminator learning rate (default 1e-3)")
+    _add_override(p, "width", int, "hidden width (64 easy, 256 otherwise)")
+    _add_override(p, "num_envs", int, "parallel envs of the collector (default 64)")
+    _add_override(p, "frames_per_batch", int, "frames per iteration (default 4096)")
+    _add_override(p, "segments_per_minibatch", int, "8-step segments per minibatch (8 easy, 32 otherwise)")
+    _add_override(p, "eval_every", int, "iterations between evaluations (10)")
+    _add_override(p, "eval_episodes", int, "episodes per evaluation (100)")
+    _add_override(p, "threads", int, "torch threads (1: tiny tensors are fastest on one thread)")
+    _add_override(p, "demo_timesteps", int, "expert timesteps to generate when no --demos (10000)")
+    p.add_argument("--greedy-eval", action="store_true", help="evaluate with argmax actions")
+    p.add_argument("--fast", action="store_true", help="the fast profile: 256 envs, 16384 frames per "
+                   "iteration, 4x larger minibatches (see docs/training.md)")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--plot", default=None, help="also write the training curve to this PNG")
+    p.set_defaults(func=cmd_train)
+
+    e = sub.add_parser("eval", help="evaluate a run's best checkpoint in steps-to-finish")
+    e.add_argument("run_dir")
+    e.add_argument("--episodes", type=int, default=100)
+    e.add_argument("--checkpoint", choices=["best", "last"], default="best")
+    e.add_argument("--greedy", action="store_true")
+    e.add_argument("--seed", type=int, default=12345)
+    e.set_defaults(func=cmd_eval)
+
+    pl = sub.add_parser("plot", help="training curves (steps to finish, IQM bands across seeds)")
+    pl.add_argument("run_dirs", nargs="+")
+    pl.add_argument("--out", required=True, help="PNG file")
+    pl.set_defaults(func=cmd_plot)
+
+
+FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384}
+
+
+def cmd_train(args) -> int:
+    from mixture.training.config import make_config
+    from mixture.training.trainer import Trainer
+
+    overrides = {k: getattr(args, k) for k in (
+        "frames", "discriminator", "comm", "bc", "mim_coef", "bc_coef", "iterations", "lr",
+        "discriminator_lr", "width", "num_envs", "frames_per_batch", "segments_per_minibatch",
+        "eval_every", "eval_episodes", "threads", "demo_timesteps", "demos", "logger")}
+    overrides["greedy_eval"] = args.greedy_eval
+    if args.fast:
+        for k, v in FAST_PROFILE.items():
+            overrides[k] = overrides[k] or v
+        if overrides["segments_per_minibatch"] is None:
+            base = make_config(args.env, args.algo)
+            overrides["segments_per_minibatch"] = 4 * base.segments_per_minibatch
+    out = Path(args.out or f"runs/{args.algo}_{args.env}_s{args.seed}")
+    overrides["out"] = str(out)
+    cfg = make_config(args.env, args.algo, seed=args.seed, **overrides)
+    if (out / "checkpoints" / "last.pt").exists() and not args.resume:
+        raise ValueError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    trainer = Trainer(cfg, out, progress=not args.no_progress)
+    summary = trainer.run(resume=args.resume)
+    expert = summary.get("expert_episode_len_mean")
+    print(f"run: {out}")
+    print(f"frames={summary['frames']} env_steps_per_s={summary['env_steps_per_s'] or 0:.0f} "
+          f"train_time_s={summary['train_time_s']:.1f}")
+    line = (f"learned episode_len={summary['episode_len_mean']:.2f} ± {summary['episode_len_std']:.2f} "
+            f"success_rate={summary['success_rate']:.2f}")
+    if expert is not None:
+        line += f" | expert episode_len={expert:.2f}"
+    print(line)
+    if args.plot:
+        from mixture.training.plot import plot_runs
+
+        plot_runs([out], args.plot)
+        print(f"curve: {args.plot}")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    import torch
+
+    from mixture.training.evaluation import evaluate, make_policy_env
+    from mixture.training.trainer import env_overrides, load_run
+
+    cfg, policy, state = load_run(args.run_dir, args.checkpoint)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(args.seed)
+    env = make_policy_env(cfg.env, args.episodes, args.seed, [policy.make_tensordict_primer()],
+                          **env_overrides(cfg))
+    result = evaluate(policy, env, greedy=args.greedy)
+    result.update(checkpoint=args.checkpoint, iteration=state["iteration"], frames=state["frames"])
+    print(json.dumps(result))
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from mixture.training.plot import plot_runs
+
+    plot_runs(args.run_dirs, args.out)
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,103 @@
+"""Run metrics: ``metrics.csv`` (always; rewritten atomically after every row, so a kill never corrupts
+it) and optionally a TorchRL logger (``tensorboard`` or ``wandb``; wandb works offline with
+``WANDB_MODE=offline``)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+from mixture.training.checkpoint import atomic_write_text
+
+
+class MetricsLog:
+    """Rows of scalars keyed by ``iteration``.
+
+    Args:
+        path: the CSV file.
+        backend: ``"csv"`` (nothing more), ``"tensorboard"`` or ``"wandb"`` (TorchRL loggers, imported
+            lazily).
+        config: saved as hyper-parameters in the backend.
+        exp_name: experiment name for the backend.
+    """
+
+    def __init__(self, path: str | Path, backend: str = "csv", config=None, exp_name: str = "mixture"):
+        self.path = Path(path)
+        self.rows: list[dict] = []
+        if self.path.exists():
+            self.rows = read_metrics(self.path)
+        self.backend_name = backend
+        self.config = config
+        self.exp_name = exp_name
+        self._backend = None
+
+    def _logger(self):
+        if self.backend_name == "csv" or self._backend is not None:
+            return self._backend
+        from torchrl.record.loggers import get_logger
+
+        kwargs = {}
+        if self.backend_name == "wandb":
+            kwargs["wandb_kwargs"] = {"project": "mixture", "save_dir": str(self.path.parent)}
+        self._backend = get_logger(self.backend_name, logger_name=str(self.path.parent / self.backend_name),
+                                   experiment_name=self.exp_name, **kwargs)
+        if self.config is not None:
+            import dataclasses
+            try:
+                self._backend.log_hparams({k: v for k, v in dataclasses.asdict(self.config).items()
+                                           if isinstance(v, (int, float, str, bool))})
+            except Exception:  # noqa: BLE001 - hyper-parameters are a convenience
+                pass
+        return self._backend
+
+    def truncate(self, iteration: int) -> None:
+        """Drop rows after ``iteration`` (a resumed run rewrites what the killed run logged past its last
+        checkpoint)."""
+        self.rows = [r for r in self.rows if r.get("iteration", 0) <= iteration]
+        self._flush()
+
+    def write(self, row: dict) -> None:
+        row = {k: v for k, v in row.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
+               or isinstance(v, bool)}
+        self.rows.append(row)
+        self._flush()
+        backend = self._logger()
+        if backend is not None:
+            step = int(row.get("frames", row.get("iteration", 0)))
+            for k, v in row.items():
+                if isinstance(v, (int, float)) and math.isfinite(float(v)):
+                    backend.log_scalar(k, float(v), step=step)
+
+    def _flush(self) -> None:
+        cols: list[str] = []
+        for r in self.rows:
+            cols += [k for k in r if k not in cols]
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=cols)
+        w.writeheader()
+        for r in self.rows:
+            w.writerow(r)
+        atomic_write_text(buf.getvalue(), self.path)
+
+    def close(self) -> None:
+        if self._backend is not None and self.backend_name == "wandb":
+            try:
+                self._backend.experiment.finish()
+            except Exception:  # noqa: BLE001
+                pass
+
+
+def read_metrics(path: str | Path) -> list[dict]:
+    """Rows of ``metrics.csv`` as dicts of floats (empty cells omitted; ``iteration``/``frames`` ints)."""
+    rows = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            row = {}
+            for k, v in r.items():
+                if v in ("", None):
+                    continue
+                row[k] = int(float(v)) if k in ("iteration", "frames") else float(v)
+            rows.append(row)
+    return rows

@@ -1,0 +1,123 @@
+"""End-to-end smoke runs, determinism, resume equivalence, bad input and non-finite losses."""
+
+import json
+
+import pytest
+import torch
+from conftest import TINY
+
+from mixture.algorithms import list_algorithms
+from mixture.cli import main
+from mixture.training.config import make_config
+from mixture.training.metrics import read_metrics
+from mixture.training.trainer import NonFiniteLossError, Trainer
+
+TIMING = ("env_steps_per_s",)
+
+
+def _metrics(run):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in read_metrics(run / "metrics.csv")]
+
+
+@pytest.mark.parametrize("algo", list_algorithms())
+def test_every_algorithm_trains_end_to_end(algo, tmp_path):
+    cfg = make_config("pcp-5x5", algo, seed=1, **TINY)
+    summary = Trainer(cfg, tmp_path / "run").run()
+    assert summary["iterations"] == 2
+    for key in ("episode_len_mean", "episode_len_std", "success_rate", "frames", "env_steps_per_s"):
+        assert key in summary
+    assert 1 <= summary["episode_len_mean"] <= 40
+    saved = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert saved["episode_len_mean"] == summary["episode_len_mean"]
+    assert (tmp_path / "run" / "checkpoints" / "best.pt").exists()
+    assert (tmp_path / "run" / "config.json").exists()
+    rows = read_metrics(tmp_path / "run" / "metrics.csv")
+    assert [r["iteration"] for r in rows] == [0, 1, 2]
+
+
+def test_same_seed_same_metrics(tmp_path):
+    cfg = make_config("fc-5x5", "mixture", seed=3, **TINY)
+    Trainer(cfg, tmp_path / "a").run()
+    Trainer(cfg, tmp_path / "b").run()
+    assert _metrics(tmp_path / "a") == _metrics(tmp_path / "b")
+    other = make_config("fc-5x5", "mixture", seed=4, **TINY)
+    Trainer(other, tmp_path / "c").run()
+    assert _metrics(tmp_path / "a") != _metrics(tmp_path / "c")
+
+
+def test_resume_after_a_kill_matches_an_uninterrupted_run(tmp_path, monkeypatch):
+    cfg = make_config("fc-5x5", "mixture", seed=5, **(TINY | {"iterations": 4}))
+    Trainer(cfg, tmp_path / "full").run()
+
+    killed = Trainer(cfg, tmp_path / "killed")
+    original = killed.train_iteration
+
+    def dies_on_third():
+        if killed.iteration == 2:
+            raise KeyboardInterrupt  # killed mid-iteration 3, after iteration 2's checkpoint
+        return original()
+
+    monkeypatch.setattr(killed, "train_iteration", dies_on_third)
+    with pytest.raises(KeyboardInterrupt):
+        killed.run()
+    assert [r["iteration"] for r in read_metrics(tmp_path / "killed" / "metrics.csv")] == [0, 1, 2]
+    Trainer(cfg, tmp_path / "killed").run(resume=True)
+    assert _metrics(tmp_path / "killed") == _metrics(tmp_path / "full")
+
+
+def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
+    cfg = make_config("fc-5x5", "mixture", seed=0, **(TINY | {"iterations": 3}))
+    tr = Trainer(cfg, tmp_path / "run")
+    real = tr.loss.forward
+    calls = {"n": 0}
+
+    def poisoned(td, expert=None):
+        out = real(td, expert=expert)
+        calls["n"] += 1
+        if tr.iteration >= 1:
+            out["loss_objective"] = out["loss_objective"] * float("nan")
+        return out
+
+    monkeypatch.setattr(tr.loss, "forward", poisoned)
+    with pytest.raises(NonFiniteLossError, match="non-finite loss_objective at iteration 2"):
+        tr.run()
+    state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=False)
+    assert state["iteration"] == 1
+    assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["train", "--env", "fc-5x5", "--algo", "gail"], "unknown algorithm 'gail'; allowed: mixture"),
+    (["train", "--env", "fc-9x9"], "unknown preset 'fc-9x9'"),
+    (["train", "--env", "fc-5x5", "--lr", "-1"], "lr must be a non-negative number"),
+    (["train", "--env", "fc-5x5", "--num-envs", "0"], "num_envs must be a positive integer"),
+])
+def test_cli_config_errors_name_the_field(argv, match, capsys, tmp_path):
+    assert main([*argv, "--out", str(tmp_path / "x")]) == 2
+    assert match in capsys.readouterr().err
+
+
+def test_a_dataset_for_another_preset_is_refused(tmp_path, capsys):
+    from mixture.data import generate_demos, save_demos
+
+    save_demos(generate_demos("pp-5x5", 100, seed=0), tmp_path / "pp")
+    argv = ["train", "--env", "pcp-5x5", "--demos", str(tmp_path / "pp"), "--out", str(tmp_path / "run")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "preset" in err and "pp-5x5" in err and "pcp-5x5" in err
+
+
+def test_cli_train_eval_plot(tmp_path, capsys):
+    run = tmp_path / "run"
+    argv = ["train", "--env", "pp-5x5", "--iterations", "1", "--num-envs", "8", "--frames-per-batch", "128",
+            "--segments-per-minibatch", "4", "--eval-episodes", "4", "--demo-timesteps", "300", "--out",
+            str(run), "--no-progress", "--plot", str(tmp_path / "curve.png")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "learned episode_len=" in out and "expert episode_len=" in out
+    assert (tmp_path / "curve.png").stat().st_size > 1000
+    assert main(argv) == 2  # the run exists: refuse to overwrite without --resume
+    assert main(["eval", str(run), "--episodes", "5"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["episodes"] == 5 and 1 <= result["episode_len_mean"] <= 20
+    assert main(["plot", str(run), "--out", str(tmp_path / "p.png")]) == 0

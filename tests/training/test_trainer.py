@@ -121,3 +121,16 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["episodes"] == 5 and 1 <= result["episode_len_mean"] <= 20
     assert main(["plot", str(run), "--out", str(tmp_path / "p.png")]) == 0
+
+
+def test_example_script_runs(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "examples" / "train_fc.py"
+    out = subprocess.run([sys.executable, str(script), "--iterations", "1", "--num-envs", "8",
+                          "--frames-per-batch", "128", "--segments-per-minibatch", "4"],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "iteration    1" in out.stdout and "steps-to-finish" in out.stdout

@@ -1,0 +1,71 @@
+"""End-to-end training throughput of `mixture` on a preset, with the time breakdown.
+
+    python benchmarks/train_throughput.py [--env fc-5x5] [--iterations 5] [--fast] [--threads 1]
+
+Runs the real trainer (paper hyper-parameters, or the ``--fast`` profile of ``mixture train --fast``) for a
+few iterations after one warm-up iteration and reports env-steps/s over the training iterations (collect +
+rewards + discriminator + PPO/BC/MIM; evaluation excluded) and where the time goes. Last line: JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import tempfile
+import time
+
+import torch
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="fc-5x5")
+    p.add_argument("--algo", default="mixture")
+    p.add_argument("--iterations", type=int, default=5)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--fast", action="store_true")
+    p.add_argument("--width", type=int, default=None)
+    args = p.parse_args()
+
+    from mixture.cli.train import FAST_PROFILE
+    from mixture.training.config import make_config
+    from mixture.training.trainer import Trainer
+
+    over = {"threads": args.threads, "iterations": args.iterations + 1, "eval_every": 10**6,
+            "eval_episodes": 8, "checkpoint_every": 10**6}
+    if args.width:
+        over["width"] = args.width
+    if args.fast:
+        over.update(FAST_PROFILE)
+        over["segments_per_minibatch"] = 4 * make_config(args.env, args.algo).segments_per_minibatch
+    cfg = make_config(args.env, args.algo, **over)
+    torch.set_num_threads(args.threads)
+    with tempfile.TemporaryDirectory() as tmp:
+        tr = Trainer(cfg, tmp)
+        tr.train_iteration()  # warm-up
+        tr.timings = dict.fromkeys(tr.timings, 0.0)
+        t0, f0 = time.perf_counter(), tr.frames
+        for _ in range(args.iterations):
+            tr.train_iteration()
+            tr.iteration += 1
+        wall = time.perf_counter() - t0
+    frames = tr.frames - f0
+    t = tr.timings
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"# {args.algo} on {args.env}: {frames} frames in {wall:.2f} s, threads={args.threads}, "
+          f"width={cfg.width}, envs={cfg.num_envs}, frames/iter={cfg.frames_per_batch}, "
+          f"segments/minibatch={cfg.segments_per_minibatch}{' (fast profile)' if args.fast else ''}")
+    print(f"{'env-steps/s':>12} {'collect s':>10} {'discr. s':>9} {'PPO+BC+MIM s':>13} {'peak RSS MiB':>13}")
+    print(f"{frames / wall:>12,.0f} {t['collect']:>10.2f} {t['discriminator']:>9.2f} {t['policy']:>13.2f} "
+          f"{rss:>13.0f}")
+    print("# reproduce: python benchmarks/train_throughput.py " + " ".join(sys.argv[1:]))
+    print(json.dumps({"benchmark": "train_throughput", "env": args.env, "algo": args.algo, "fast": args.fast,
+                      "threads": args.threads, "frames": frames, "seconds": wall,
+                      "env_steps_per_s": frames / wall, "breakdown_s": t, "peak_rss_mib": rss,
+                      "width": cfg.width}))
+
+
+if __name__ == "__main__":
+    main()

@@ -38,7 +38,7 @@ class FireCommanderEnv(GridEnv):
     """
 
     target_name = "fire"
-    state_names = (*GridEnv.state_names, "fx", "fy", "alive", "spread", "wind_speed", "wind_dir",
+    state_names = (*GridEnv.state_names, "fx", "fy", "alive", "spread_rate", "wind_speed", "wind_dir",
                    "num_extinguished")
     target_glyph = "*"
     target_color = (230, 50, 30)
@@ -49,7 +49,7 @@ class FireCommanderEnv(GridEnv):
         self.fx = torch.zeros(B, F, device=dev)
         self.fy = torch.zeros(B, F, device=dev)
         self.alive = torch.zeros(B, F, dtype=torch.bool, device=dev)
-        self.spread = torch.zeros(B, N * N, device=dev)
+        self.spread_rate = torch.zeros(B, N * N, device=dev)
         self.wind_speed = torch.zeros(B, N, device=dev)
         self.wind_dir = torch.zeros(B, N, device=dev)
         self.num_extinguished = torch.zeros(B, dtype=torch.long, device=dev)
@@ -79,7 +79,7 @@ class FireCommanderEnv(GridEnv):
 
     def _reset_fire_model(self, idx: torch.Tensor) -> None:
         N = self.N
-        self.spread[idx] = 1e-15 + self.rng.uniform(idx, N * N) * (MAX_FUEL - 1e-15)
+        self.spread_rate[idx] = 1e-15 + self.rng.uniform(idx, N * N) * (MAX_FUEL - 1e-15)
         means = self.rng.uniform(idx, 2)
         self.wind_speed[idx] = means[:, :1] * (N / 5) + 2.0 * self.rng.normal(idx, N)
         self.wind_dir[idx] = means[:, 1:] * (2 * math.pi) + 2.0 * self.rng.normal(idx, N)
@@ -130,7 +130,7 @@ class FireCommanderEnv(GridEnv):
         sel = slice(None) if idx is None else idx
         fx, fy, alive = self.fx[sel], self.fy[sel], self.alive[sel]
         F = fx.shape[1]
-        rate = self.spread[sel].gather(1, torch.round(fy).long() * N + torch.round(fx).long())
+        rate = self.spread_rate[sel].gather(1, torch.round(fy).long() * N + torch.round(fx).long())
         k = self.rng.randint(idx, 2 * F, N)
         speed = self.wind_speed[sel].gather(1, k[:, :F])
         theta = self.wind_dir[sel].gather(1, k[:, F:])

@@ -169,8 +169,8 @@ class Trainer:
         self.reward = GAILReward(self.disc, form=cfg.reward_form) if self.disc is not None else None
         self.normalizer = RewardNormalizer(env_cfg, cfg.gamma) if cfg.normalize_reward and algo.ppo else None
         self.params = self.loss.policy_parameters()
-        self.optim = torch.optim.Adam(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.disc_optim = (torch.optim.Adam(self.disc.parameters(), lr=cfg.discriminator_lr)
+        self.optim = torch.optim.Adam(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay, foreach=True)
+        self.disc_optim = (torch.optim.Adam(self.disc.parameters(), lr=cfg.discriminator_lr, foreach=True)
                            if self.disc is not None else None)
 
         # Data.

@@ -64,7 +64,7 @@ def test_set_seed_reproduces():
 def test_partial_reset_leaves_other_envs_untouched():
     env = make("fc-10x10", num_envs=4, seed=0)
     env.rollout(5, break_when_any_done=False)
-    names = ["x", "y", "t", "won", "target", "fx", "fy", "alive", "spread", "wind_speed", "wind_dir",
+    names = ["x", "y", "t", "won", "target", "fx", "fy", "alive", "spread_rate", "wind_speed", "wind_dir",
              "num_extinguished"]
     before = {n: getattr(env, n).clone() for n in names}
     counters = env.rng.counters.clone()

@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from conftest import act, place, set_targets
+from envtools import act, place, set_targets
 
 from mixture.envs import make
 
@@ -85,7 +85,7 @@ def _quiet_fire(env, fires):
     env.alive[0] = False
     for k, (x, y) in enumerate(fires[:F]):
         env.fx[0, k], env.fy[0, k], env.alive[0, k] = float(x), float(y), True
-    env.spread[0] = 1e-15
+    env.spread_rate[0] = 1e-15
 
 
 def test_extinguish_removes_cell_and_front():
@@ -116,7 +116,7 @@ def test_fire_front_ignites_the_cell_it_drifts_into():
     env.reset()
     env.fx[:, 0], env.fy[:, 0] = 4.5, 4.5
     env.alive[:, 0] = True
-    env.spread[:] = 6.9
+    env.spread_rate[:] = 6.9
     env.wind_speed[:] = 4.0
     env.wind_dir[:] = 0.0  # drift along +y
     before = env.target.clone()
@@ -210,3 +210,12 @@ def test_env_does_not_alias_the_callers_message_tensor():
     td.set(("predator", "action"), torch.zeros(2, 3, dtype=torch.long))
     env.step_and_maybe_reset(td)  # every env truncates and resets
     assert sent.tolist() == [[1, 2, 3], [4, 5, 6]]
+
+
+def test_simple_fire_spread_method_moves_the_fire_now():
+    env = make("fc-human-easy", num_envs=3, seed=2, fire_propagation_period=None)
+    env.reset()
+    before = env.target.clone()
+    for _ in range(20):
+        env.spread()
+    assert (env.target | ~before).all() and (env.target.sum(-1) > before.sum(-1)).any()

@@ -4,7 +4,7 @@ import json
 
 import pytest
 import torch
-from conftest import TINY
+from trainopts import TINY
 
 from mixture.algorithms import list_algorithms
 from mixture.cli import main

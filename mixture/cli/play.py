@@ -1,0 +1,100 @@
+"""``mixture play`` (the FireCommander game), ``mixture replay`` and ``mixture convert-recordings``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("play", help="play the FireCommander game of the user study and record the "
+                                    "demonstration (needs the 'ui' extra: pygame)")
+    p.add_argument("--participant", required=True, help="participant id (written to the recording)")
+    p.add_argument("--level", required=True, choices=["practice", "easy", "moderate", "hard"])
+    p.add_argument("--mode", required=True, choices=["nocomm", "withcomm"],
+                   help="nocomm: environment actions only; withcomm: a message before every move")
+    p.add_argument("--out", required=True, help="directory of the recordings (one .jsonl per game)")
+    p.add_argument("--seed", type=int, default=None, help="env seed (default: random, recorded)")
+    p.add_argument("--spread-period", type=float, default=None,
+                   help="seconds between fire spreads (default: the level's; also sets the score's rate)")
+    p.add_argument("--fps", type=int, default=30)
+    p.set_defaults(func=cmd_play)
+
+    r = sub.add_parser("replay", help="show a recorded game step by step")
+    r.add_argument("file", help="a recording (.jsonl) written by `mixture play`")
+    r.add_argument("--ascii", action="store_true", help="print every frame as text instead of a window")
+    r.add_argument("--png", metavar="DIR", default=None,
+                   help="write every frame as a PNG into DIR (headless)")
+    r.add_argument("--delay", type=float, default=None, help="advance automatically every DELAY seconds")
+    r.add_argument("--truth", action="store_true", help="also draw the fires nobody has found")
+    r.add_argument("--no-verify", action="store_true",
+                   help="do not replay the recording through the env first")
+    r.set_defaults(func=cmd_replay)
+
+    c = sub.add_parser("convert-recordings",
+                       help="turn game recordings into a demonstration dataset (the `mixture demos` format)")
+    c.add_argument("paths", nargs="+", help="recordings or directories of recordings")
+    c.add_argument("--out", required=True, help="dataset directory to write")
+    c.add_argument("--level", choices=["practice", "easy", "moderate", "hard"], default=None,
+                   help="keep the games of this level (required when the recordings mix levels)")
+    c.add_argument("--mode", choices=["nocomm", "withcomm"], default=None,
+                   help="keep the games of this condition")
+    c.add_argument("--no-messages", action="store_true", help="actions only, even for withcomm games")
+    c.add_argument("--include-practice", action="store_true", help="also practice rounds of the level's map")
+    c.add_argument("--include-incomplete", action="store_true",
+                   help="also games that were quit or killed (their complete rounds)")
+    c.add_argument("--wins-only", action="store_true", help="only games that were won")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
+    c.set_defaults(func=cmd_convert)
+
+
+def cmd_play(args) -> int:
+    from mixture.human.game import FireCommanderGame, run
+
+    game = FireCommanderGame(args.level, args.mode, seed=args.seed, participant=args.participant,
+                             out_dir=args.out, spread_period_s=args.spread_period)
+    try:
+        run(game, fps=args.fps)
+    except ImportError as err:  # pygame missing: one clear line
+        print(f"mixture play: error: {err}", file=sys.stderr)
+        return 2
+    if game.path is not None:
+        print(f"recorded {game.path}")
+    if game.outcome is not None:
+        print(f"outcome={game.outcome} final_score={game.final_score:.2f} turns={game.turn} "
+              f"time={game.elapsed():.1f}s")
+    return 0
+
+
+def cmd_replay(args) -> int:
+    from mixture.human.replay import replay
+
+    if args.ascii and args.png:
+        raise ValueError("choose one of --ascii and --png")
+    mode = "ascii" if args.ascii else "png" if args.png else "window"
+    try:
+        n = replay(args.file, verify=not args.no_verify, mode=mode, delay=args.delay, frames_dir=args.png,
+                   reveal_all=args.truth)
+    except ImportError as err:
+        print(f"mixture replay: error: {err} (or use --ascii)", file=sys.stderr)
+        return 2
+    if mode == "png":
+        print(f"wrote {n} frames to {args.png}")
+    return 0
+
+
+def cmd_convert(args) -> int:
+    from mixture.human.convert import convert_recordings
+
+    td, meta = convert_recordings(args.paths, args.out, level=args.level, condition=args.mode,
+                                  comm=False if args.no_messages else None,
+                                  include_practice=args.include_practice,
+                                  include_incomplete=args.include_incomplete, wins_only=args.wins_only,
+                                  overwrite=args.overwrite)
+    recs = meta["human"]["recordings"]
+    wins = sum(r["outcome"] == "win" for r in recs)
+    print(f"wrote {args.out}: preset {meta['preset']}, {len(recs)} games ({wins} won), {td.shape[0]} "
+          f"transitions, messages {'yes' if meta['comm_size'] else 'no'}")
+    for s in meta["human"]["skipped"]:
+        print(f"skipped {s['file']}: {s['why']}")
+    return 0

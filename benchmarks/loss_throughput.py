@@ -9,6 +9,12 @@ intra-op threads. Variants:
   policy batch is 512 segments x 8 steps (4096 frames) and the BC batch another 512 x 8 demo segments;
 * ``easy``  — the paper's 5x5 MixTURE (concatenation channel + MLP MIM, lambda_MIM 0.1, no BC).
 
+Per-minibatch rows (``--minibatch 8 32``): the trainer calls the loss on minibatches of 8 (easy) or 32
+(medium / hard) segments x 8 steps (plus as many demo segments in ``full``), so the fixed cost per call
+matters as much as the FLOPs; those rows time one such call (``segments`` column), median of more reps.
+Every row reports the median wall time and the median ``time.process_time`` (CPU time of this process,
+less sensitive to other jobs on a shared machine).
+
 Prints a table and, as the last line, a JSON record. Target: < 60 ms for FC 5x5 at one thread.
 """
 
@@ -80,19 +86,22 @@ def build(preset: str, width: int, variant: str):
     return spec, loss
 
 
-def measure(loss, td, expert, reps: int) -> list[float]:
+def measure(loss, td, expert, reps: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU (``process_time``) milliseconds of ``reps`` forward + backward calls."""
+
     def step():
         loss.zero_grad(set_to_none=True)
         out = loss(td, expert)
         sum(val for k, val in out.items() if k.startswith("loss_")).backward()
 
     step()  # warm-up
-    times = []
+    times, cpu = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         step()
         times.append((time.perf_counter() - t0) * 1e3)
-    return times
+        cpu.append((time.process_time() - c0) * 1e3)
+    return times, cpu
 
 
 def main() -> None:
@@ -102,6 +111,8 @@ def main() -> None:
     ap.add_argument("--configs", nargs="*", default=["fc-5x5:64", "fc-10x10:256"])
     ap.add_argument("--variants", nargs="*", default=["full", "easy"])
     ap.add_argument("--threads", nargs="*", type=int, default=[1, 2])
+    ap.add_argument("--minibatch", nargs="*", type=int, default=[8, 32], help="segments per minibatch row")
+    ap.add_argument("--mb-reps", type=int, default=30)
     args = ap.parse_args()
     T = 8
     n_seg = args.frames // T
@@ -112,48 +123,58 @@ def main() -> None:
         for variant in args.variants:
             torch.manual_seed(0)
             spec, loss = build(preset, width, variant)
-            gen = torch.Generator().manual_seed(0)
-            td = segments(spec, n_seg, T, width, gen, True)
-            expert = segments(spec, n_seg, T, width, gen, False) if loss.bc_coef > 0 or loss.disc else None
-            for threads in args.threads:
-                torch.set_num_threads(threads)
-                reps = args.reps if width <= 64 else max(2, args.reps // 2)
-                ts = measure(loss, td, expert, reps)
-                rows.append(
-                    dict(
-                        preset=preset,
-                        width=width,
-                        variant=variant,
-                        threads=threads,
-                        frames=n_seg * T,
-                        expert_frames=0 if expert is None or loss.bc_coef == 0 else n_seg * T,
-                        median_ms=round(statistics.median(ts), 1),
-                        min_ms=round(min(ts), 1),
+            batches = [(n_seg, args.reps)] + [(m, args.mb_reps) for m in args.minibatch]
+            for seg, base_reps in batches:
+                gen = torch.Generator().manual_seed(0)
+                td = segments(spec, seg, T, width, gen, True)
+                need_expert = loss.bc_coef > 0 or loss.disc
+                expert = segments(spec, seg, T, width, gen, False) if need_expert else None
+                for threads in args.threads:
+                    torch.set_num_threads(threads)
+                    reps = base_reps if width <= 64 else max(2, base_reps // 2)
+                    ts, cpu = measure(loss, td, expert, reps)
+                    rows.append(
+                        dict(
+                            preset=preset,
+                            width=width,
+                            variant=variant,
+                            threads=threads,
+                            segments=seg,
+                            frames=seg * T,
+                            expert_frames=0 if expert is None or loss.bc_coef == 0 else seg * T,
+                            median_ms=round(statistics.median(ts), 2),
+                            min_ms=round(min(ts), 2),
+                            cpu_median_ms=round(statistics.median(cpu), 2),
+                        )
                     )
-                )
-                print(
-                    f"{preset:>9} w{width:<4} {variant:<5} threads={threads}  "
-                    f"median {rows[-1]['median_ms']:8.1f} ms"
-                    f"  min {rows[-1]['min_ms']:8.1f} ms",
-                    file=sys.stderr,
-                    flush=True,
-                )
+                    r = rows[-1]
+                    print(
+                        f"{preset:>9} w{width:<4} {variant:<5} seg={seg:<4} threads={threads}  "
+                        f"median {r['median_ms']:8.2f} ms  min {r['min_ms']:8.2f} ms  "
+                        f"cpu {r['cpu_median_ms']:8.2f} ms",
+                        file=sys.stderr,
+                        flush=True,
+                    )
     torch.set_num_threads(1)
     print()
     print(
-        f"{'preset':>10} {'width':>5} {'variant':>7} {'threads':>7} {'policy fr':>9} {'BC fr':>6} "
-        f"{'median ms':>10} {'min ms':>8}"
+        f"{'preset':>10} {'width':>5} {'variant':>7} {'threads':>7} {'segments':>8} {'policy fr':>9} "
+        f"{'BC fr':>6} {'median ms':>10} {'min ms':>8} {'cpu ms':>8}"
     )
     for r in rows:
         print(
-            f"{r['preset']:>10} {r['width']:>5} {r['variant']:>7} {r['threads']:>7} {r['frames']:>9} "
-            f"{r['expert_frames']:>6} {r['median_ms']:>10.1f} {r['min_ms']:>8.1f}"
+            f"{r['preset']:>10} {r['width']:>5} {r['variant']:>7} {r['threads']:>7} {r['segments']:>8} "
+            f"{r['frames']:>9} {r['expert_frames']:>6} {r['median_ms']:>10.2f} {r['min_ms']:>8.2f} "
+            f"{r['cpu_median_ms']:>8.2f}"
         )
     target = next(
         (
             r["median_ms"]
             for r in rows
-            if r["preset"] == "fc-5x5" and r["threads"] == 1 and r["variant"] == "full"
+            if r["preset"] == "fc-5x5"
+            and r["threads"] == 1
+            and r["variant"] == "full"
+            and r["segments"] == n_seg
         ),
         None,
     )
@@ -170,6 +191,13 @@ def main() -> None:
                 "rows": rows,
                 "target_ms": 60,
                 "fc5x5_1thread_full_ms": target,
+                "minibatch_ms": {
+                    f"{r['preset']}:{r['width']}:{r['variant']}:{r['segments']}seg:{r['threads']}t": r[
+                        "median_ms"
+                    ]
+                    for r in rows
+                    if r["segments"] != n_seg
+                },
             }
         )
     )

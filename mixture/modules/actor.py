@@ -26,7 +26,10 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import TensorDictPrimer
 from torchrl.modules import recurrent_mode
 
+from mixture.modules.fused_gru import gru_sequence
 from mixture.modules.spec import AgentGroups, check_tensor, ensure_group
+
+FUSED_MAX_ROWS = 512  # sequences (segments x agents) up to which the fused GRU is used
 
 
 class _GroupRecurrentEncoder(nn.Module):
@@ -41,18 +44,35 @@ class _GroupRecurrentEncoder(nn.Module):
         g = self.gru
         return torch._VF.gru_cell(x, h, g.weight_ih_l0, g.weight_hh_l0, g.bias_ih_l0, g.bias_hh_l0)
 
-    def sequence(self, obs: torch.Tensor, h0: torch.Tensor, reset: torch.Tensor | None) -> torch.Tensor:
-        """``obs [M, T, F]``, ``h0 [M, H]`` (already zeroed at step 0 where needed), ``reset [M, T]`` bool
-        or ``None`` (no reset after step 0). Returns the GRU outputs ``[M, T, H]``."""
+    def sequence(self, obs: torch.Tensor, h0: torch.Tensor, keep: torch.Tensor | None) -> torch.Tensor:
+        """``obs [M, T, F]``, ``h0 [M, H]``, ``keep [M, T]`` (the state entering step ``t`` is multiplied by
+        ``keep[:, t]``: 0 at ``is_init`` steps, step 0 included) or ``None``. Returns ``[M, T, H]``.
+
+        Minibatch-sized inputs (``M <= FUSED_MAX_ROWS``, what the trainer sends) use the fused GRU with a
+        hand-written backward (``mixture.modules.fused_gru``; fewer ops, no host sync, resets inside a
+        segment at no extra cost); larger batches are memory-bound and ``nn.GRU`` is faster there
+        (measured on the 2-core box), so they take ``sequence_reference``. Both agree to float rounding."""
+        if obs.shape[0] > FUSED_MAX_ROWS:
+            return self.sequence_reference(obs, h0, keep)
+        g = self.gru
         x = torch.relu(self.encoder(obs))
-        if reset is None:
+        return gru_sequence(x, h0, keep, g.weight_ih_l0, g.weight_hh_l0, g.bias_ih_l0, g.bias_hh_l0)
+
+    def sequence_reference(
+        self, obs: torch.Tensor, h0: torch.Tensor, keep: torch.Tensor | None
+    ) -> torch.Tensor:
+        """Reference: ``nn.GRU`` when no reset after step 0, else a ``gru_cell`` loop (tests only)."""
+        x = torch.relu(self.encoder(obs))
+        if keep is not None:
+            keep = keep.to(x.dtype)
+            h0 = h0 * keep[:, :1]
+        if keep is None or bool((keep[:, 1:] == 1).all()):
             y, _ = self.gru(x, h0.unsqueeze(0))
             return y
         h, out = h0, []
-        keep = (~reset).unsqueeze(-1).to(x.dtype)
         for t in range(x.shape[1]):
             if t:
-                h = h * keep[:, t]
+                h = h * keep[:, t : t + 1]
             h = self.step(x[:, t], h)
             out.append(h)
         return torch.stack(out, 1)
@@ -105,15 +125,12 @@ class RecurrentEncoder(TensorDictModuleBase):
                     h0 = obs.new_zeros(M, H)
                 else:
                     h0 = rhs[..., 0, :, 0, :].reshape(M, H)  # stored state at the first step of each row
-                reset = None
+                keep = None
                 if is_init is not None:
                     ii = is_init[..., 0].unsqueeze(-1).expand(*B, T, n)  # [*B, T, n]
-                    ii = ii.movedim(-2, -1).reshape(M, T)  # [M, T]
-                    h0 = h0 * (~ii[:, 0]).unsqueeze(-1).to(h0.dtype)
-                    if T > 1 and bool(ii[:, 1:].any()):
-                        reset = ii
+                    keep = ~ii.movedim(-2, -1).reshape(M, T)  # [M, T]: 0 where the state restarts
                 x = obs.movedim(-3, -2).reshape(M, T, obs.shape[-1])  # [*B, n, T, F] -> [M, T, F]
-                y = net.sequence(x, h0, reset)  # [M, T, H]
+                y = net.sequence(x, h0, keep)  # [M, T, H]
                 y = y.reshape(*B, n, T, H).movedim(-2, -3)  # [*B, T, n, H]
             else:
                 h = obs.new_zeros(*obs.shape[:-1], H) if rhs is None else rhs[..., 0, :]

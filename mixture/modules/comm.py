@@ -59,13 +59,31 @@ class AttentionComm(_CommBase):
         self.norm = nn.LayerNorm(hidden)
         self.out_features = hidden
 
+    def mix(self, h: torch.Tensor) -> torch.Tensor:
+        """``LayerNorm(h + ReLU(MHA(h, h, h)))`` of ``h [R, N, H]``.
+
+        The ``nn.MultiheadAttention`` written out with its own parameters (one ``in_proj``, the scaled dot
+        product on strided views, ``out_proj``): the module's training path transposes and copies the
+        whole batch several times; this is the same math (``mix_reference``) at a fraction of the cost."""
+        mha = self.attention
+        R, N, H = h.shape
+        heads = mha.num_heads
+        qkv = nn.functional.linear(h, mha.in_proj_weight, mha.in_proj_bias)  # [R, N, 3H]
+        q, k, v = qkv.view(R, N, 3, heads, H // heads).permute(2, 0, 3, 1, 4).unbind(0)  # [R, h, N, d]
+        o = nn.functional.scaled_dot_product_attention(q, k, v)  # [R, h, N, d]
+        att = mha.out_proj(o.transpose(1, 2).reshape(R, N, H))
+        return self.norm(h + torch.relu(att))
+
+    def mix_reference(self, h: torch.Tensor) -> torch.Tensor:
+        """Reference: ``nn.MultiheadAttention`` itself (tests)."""
+        att, _ = self.attention(h, h, h, need_weights=False)
+        return self.norm(h + torch.relu(att))
+
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         hs = [td.get((g, "embedding")) for g in self.spec.groups]
         h = torch.cat(hs, dim=-2) if len(hs) > 1 else hs[0]  # [*B, N, H]
         lead = h.shape[:-2]
-        flat = h.reshape(-1, *h.shape[-2:])
-        att, _ = self.attention(flat, flat, flat, need_weights=False)
-        e = self.norm(flat + torch.relu(att)).reshape(*lead, *h.shape[-2:])
+        e = self.mix(h.reshape(-1, *h.shape[-2:])).reshape(*lead, *h.shape[-2:])
         for g, part in zip(self.spec.groups, e.split(list(self.spec.teams.values()), dim=-2)):
             td.set((g, "comm_embedding"), part)
         return td

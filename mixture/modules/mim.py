@@ -87,16 +87,60 @@ class AttentionMimDecoder(_MimBase):
             {g: ClassGather(spec.teams, g, include_self=False, shuffle=False) for g in spec.groups}
         )
 
-    def forward(self, td: TensorDictBase) -> TensorDictBase:
+    def _tokens(self, td: TensorDictBase):
         logits = {g: self._logits(td, g) for g in self.spec.groups}
         tokens = {
             g: torch.relu(self.token[g](torch.cat([logits[g], td.get((g, "embedding"))], -1)))
             for g in self.spec.groups
         }
+        return logits, tokens
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        """For receiver i of class g: keys / values are its own query token and every other agent's token.
+
+        Computed against **all** N tokens at once (one key / value projection of the stacked tokens per
+        receiver class, one batched score product) with the score of i's own token masked to -inf, which
+        equals attending over ``[q_i, t_j, j != i]`` (attention is order-invariant over the keys) without
+        gathering an ``[n, N - 1]`` copy of the keys per receiver (``forward_reference``)."""
+        logits, tokens = self._tokens(td)
+        H = self.hidden
+        t_all = (
+            torch.cat([tokens[g] for g in self.spec.groups], -2)
+            if len(tokens) > 1
+            else tokens[self.spec.groups[0]]
+        )
+        lead, N = t_all.shape[:-2], t_all.shape[-2]
+        t_all = t_all.reshape(-1, N, H)  # [R, N, H]
+        R = t_all.shape[0]
+        offset = 0
+        for g in self.spec.groups:
+            n = self.spec.teams[g]
+            mha = self.attention[g]
+            heads, d = mha.num_heads, H // mha.num_heads
+            w, b = mha.in_proj_weight, mha.in_proj_bias
+            q = torch.relu(self.query[g](logits[g])).reshape(R, n, -1)  # [R, n, H]
+            own = nn.functional.linear(q, w, b).view(R, n, 3, heads, d)  # the receiver's own token
+            qq, qk, qv = own.permute(2, 0, 3, 1, 4).unbind(0)  # [R, h, n, d]
+            kv = nn.functional.linear(t_all, w[H:], b[H:]).view(R, N, 2, heads, d)
+            k, v = kv.permute(2, 0, 3, 1, 4).unbind(0)  # [R, h, N, d]
+            scale = d**-0.5
+            s_own = (qq * qk).sum(-1, keepdim=True) * scale  # [R, h, n, 1]
+            s_all = torch.matmul(qq, k.transpose(-1, -2)) * scale  # [R, h, n, N]
+            self_mask = torch.zeros(n, N, dtype=torch.bool, device=q.device)
+            self_mask[torch.arange(n), offset + torch.arange(n)] = True
+            s_all = s_all.masked_fill(self_mask, float("-inf"))
+            att = torch.cat([s_own, s_all], -1).softmax(-1)
+            o = att[..., :1] * qv + torch.matmul(att[..., 1:], v)  # [R, h, n, d]
+            o = mha.out_proj(o.transpose(1, 2).reshape(R, n, H))
+            td.set((g, "mim_prediction"), self.out(torch.relu(o)).reshape(*lead, n, H))
+            offset += n
+        return td
+
+    def forward_reference(self, td: TensorDictBase) -> TensorDictBase:
+        """Reference (tests): attention over the gathered ``[q_i, t_j, j != i]`` of every receiver."""
+        logits, tokens = self._tokens(td)
         H = self.hidden
         for g in self.spec.groups:
-            # nn.MultiheadAttention(q_i, [q_i, t_j, j != i]) written out so that the key / value projections
-            # of the tokens are computed once per class, not once per receiver (same parameters, same math)
             mha = self.attention[g]
             heads, d = mha.num_heads, H // mha.num_heads
             w, b = mha.in_proj_weight, mha.in_proj_bias

@@ -14,7 +14,6 @@ import argparse
 import time
 
 import torch
-from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
@@ -69,7 +68,7 @@ d_loss, d_optim = DiscriminatorLoss(discriminator), torch.optim.Adam(discriminat
 # 3. A batched env and a TorchRL collector (line 4): num_envs episodes at once, hidden states primed.
 env = TransformedEnv(make(args.env, num_envs=args.num_envs, seed=args.seed),
                      Compose(InitTracker(), policy.make_tensordict_primer()))
-collector = Collector(env, TensorDictSequential(policy), frames_per_batch=args.frames_per_batch,
+collector = Collector(env, policy, frames_per_batch=args.frames_per_batch,
                       total_frames=-1, auto_register_policy_transforms=False)
 eval_env = make_policy_env(args.env, 100, seed=10_000, primers=[policy.make_tensordict_primer()])
 

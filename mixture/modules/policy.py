@@ -40,7 +40,8 @@ class MixturePolicy(TensorDictSequential):
         sampler: CategoricalSampler,
     ) -> None:
         super().__init__(encoder, comm, heads, sampler)
-        self.spec = spec
+        # Not ``spec``: TorchRL collectors read a module's ``spec`` as its output spec.
+        self.agent_groups = spec
 
     @property
     def encoder(self) -> RecurrentEncoder:
@@ -78,7 +79,7 @@ class MixturePolicy(TensorDictSequential):
         return {
             g: joint_log_prob(
                 td,
-                self.spec,
+                self.agent_groups,
                 g,
                 actions=actions,
                 action_key=action_key,
@@ -86,7 +87,7 @@ class MixturePolicy(TensorDictSequential):
                 with_entropy=with_entropy,
                 what=type(self).__name__,
             )
-            for g in self.spec.groups
+            for g in self.agent_groups.groups
         }
 
     def make_tensordict_primer(self) -> TensorDictPrimer:

@@ -46,7 +46,7 @@ class MIMLoss(LossModule):
         mask = read_mask(td, self.tensor_keys.mask)
         pred = self.decoder(evaluated)
         total = None
-        for g in self.policy.spec.groups:
+        for g in self.policy.agent_groups.groups:
             h = evaluated.get((g, "embedding"))
             if self.detach_target:
                 h = h.detach()

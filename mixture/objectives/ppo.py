@@ -80,7 +80,7 @@ class PPOLoss(LossModule):
     ) -> None:
         super().__init__()
         self.policy, self.critic = policy, critic
-        self.spec = policy.spec
+        self.spec = policy.agent_groups
         self.clip_epsilon, self.critic_coef, self.entropy_coef = clip_epsilon, critic_coef, entropy_coef
         self.gamma, self.lmbda = gamma, lmbda
         self.normalize_advantage, self.advantage_eps = normalize_advantage, advantage_eps

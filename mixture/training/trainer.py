@@ -24,7 +24,6 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
@@ -187,9 +186,7 @@ class Trainer:
         if algo.ppo:
             base = make(cfg.env, num_envs=cfg.num_envs, seed=cfg.seed, **self.overrides)
             self.env = TransformedEnv(base, Compose(InitTracker(), self.policy.make_tensordict_primer()))
-            # The collector reads a module's ``spec`` as its output spec; MixturePolicy's ``spec`` is its
-            # agent groups, so hand the collector a plain sequential around it.
-            self.collector = Collector(self.env, TensorDictSequential(self.policy),
+            self.collector = Collector(self.env, self.policy,
                                        frames_per_batch=cfg.frames_per_batch,
                                        total_frames=-1, auto_register_policy_transforms=False)
         self.eval_env = make_policy_env(cfg.env, cfg.eval_episodes, cfg.seed + EVAL_SEED_OFFSET,

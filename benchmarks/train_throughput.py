@@ -29,7 +29,7 @@ def main() -> None:
     p.add_argument("--width", type=int, default=None)
     args = p.parse_args()
 
-    from mixture.cli.train import FAST_PROFILE
+    from mixture.cli.train import FAST_MINIBATCH_FACTOR, FAST_PROFILE
     from mixture.training.config import make_config
     from mixture.training.trainer import Trainer
 
@@ -39,9 +39,11 @@ def main() -> None:
         over["width"] = args.width
     if args.fast:
         over.update(FAST_PROFILE)
-        over["segments_per_minibatch"] = 4 * make_config(args.env, args.algo).segments_per_minibatch
+        over["threads"] = args.threads if args.threads != 1 else FAST_PROFILE["threads"]
+        base = make_config(args.env, args.algo).segments_per_minibatch
+        over["segments_per_minibatch"] = FAST_MINIBATCH_FACTOR * base
     cfg = make_config(args.env, args.algo, **over)
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(over["threads"])
     with tempfile.TemporaryDirectory() as tmp:
         tr = Trainer(cfg, tmp)
         tr.train_iteration()  # warm-up
@@ -54,7 +56,7 @@ def main() -> None:
     frames = tr.frames - f0
     t = tr.timings
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"# {args.algo} on {args.env}: {frames} frames in {wall:.2f} s, threads={args.threads}, "
+    print(f"# {args.algo} on {args.env}: {frames} frames in {wall:.2f} s, threads={cfg.threads}, "
           f"width={cfg.width}, envs={cfg.num_envs}, frames/iter={cfg.frames_per_batch}, "
           f"segments/minibatch={cfg.segments_per_minibatch}{' (fast profile)' if args.fast else ''}")
     print(f"{'env-steps/s':>12} {'collect s':>10} {'discr. s':>9} {'PPO+BC+MIM s':>13} {'peak RSS MiB':>13}")
@@ -62,7 +64,7 @@ def main() -> None:
           f"{rss:>13.0f}")
     print("# reproduce: python benchmarks/train_throughput.py " + " ".join(sys.argv[1:]))
     print(json.dumps({"benchmark": "train_throughput", "env": args.env, "algo": args.algo, "fast": args.fast,
-                      "threads": args.threads, "frames": frames, "seconds": wall,
+                      "threads": cfg.threads, "frames": frames, "seconds": wall,
                       "env_steps_per_s": frames / wall, "breakdown_s": t, "peak_rss_mib": rss,
                       "width": cfg.width}))
 

@@ -77,6 +77,16 @@ class IndexSampler:
         self.perm, self.pos = state["perm"].clone(), int(state["pos"])
 
 
+def make_adam(params, **kwargs) -> torch.optim.Adam:
+    """Adam with the fused CPU kernel when this torch has it (3x faster than the per-tensor loop on the
+    ~50 small tensors of a MixTURE model), else the default implementation."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, fused=True, **kwargs)
+    except (RuntimeError, TypeError, ValueError):
+        return torch.optim.Adam(params, **kwargs)
+
+
 def env_overrides(cfg: TrainConfig) -> dict:
     """The env overrides of a run: the config's plus the 26-message channel for heuristic-comm methods
     (with the null message on the human-study presets, as the original user-study runs)."""
@@ -149,11 +159,14 @@ class Trainer:
                 check_compatible(meta, self.demos, env_cfg)
 
         # Modules and losses.
-        self.policy = make_policy(env_cfg, cfg.width, cfg.comm)
-        self.critic = make_critic(env_cfg, cfg.width)
+        # The trainer feeds env / dataset tensors it has validated once, so the modules skip their per-call
+        # input scans (the non-finite loss check still stops a run that goes wrong).
+        self.policy = make_policy(env_cfg, cfg.width, cfg.comm, validate=False)
+        self.critic = make_critic(env_cfg, cfg.width, validate=False)
         self.disc = None
         if algo.reward == "gail":
-            self.disc = make_discriminator(env_cfg, cfg.discriminator, cfg.discriminator_width)
+            self.disc = make_discriminator(env_cfg, cfg.discriminator, cfg.discriminator_width,
+                                           validate=False)
         self.mim = None
         if cfg.mim_coef > 0 and cfg.comm != "none":
             self.mim = make_mim_decoder(env_cfg, cfg.width, "attention" if cfg.comm == "attention" else "mlp")
@@ -168,8 +181,8 @@ class Trainer:
         self.reward = GAILReward(self.disc, form=cfg.reward_form) if self.disc is not None else None
         self.normalizer = RewardNormalizer(env_cfg, cfg.gamma) if cfg.normalize_reward and algo.ppo else None
         self.params = self.loss.policy_parameters()
-        self.optim = torch.optim.Adam(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay, foreach=True)
-        self.disc_optim = (torch.optim.Adam(self.disc.parameters(), lr=cfg.discriminator_lr, foreach=True)
+        self.optim = make_adam(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.disc_optim = (make_adam(self.disc.parameters(), lr=cfg.discriminator_lr)
                            if self.disc is not None else None)
 
         # Data.

@@ -58,7 +58,7 @@ EPISODE_KEY = ("collector", "traj_ids")
 META_ATTR = "mixture_meta"
 #: Env-config fields ``load_demos`` compares, in the order it reports mismatches.
 CONFIG_FIELDS = ("family", "teams", "map_size", "vision", "n_targets", "max_steps",
-                 "fire_propagation_period", "comm_size", "null_message", "extra")
+                 "fire_propagation_period", "comm_size", "null_message")
 
 __all__ = ["EPISODE_KEY", "FORMAT_VERSION", "DatasetError", "demo_metadata", "episode_lengths",
            "generate_demos", "load_demos", "save_demos"]

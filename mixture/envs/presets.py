@@ -7,7 +7,7 @@ config. ``mixture.envs.make`` builds an env from a name plus validated overrides
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 #: The env families and, for each, the agent groups in env order (sensing class first).
 FAMILY_GROUPS: dict[str, tuple[str, ...]] = {
@@ -42,7 +42,6 @@ class EnvConfig:
     fire_propagation_period: int | None = None
     comm_size: int | None = None
     null_message: bool = False
-    extra: dict = field(default_factory=dict)
 
     @property
     def groups(self) -> tuple[str, ...]:

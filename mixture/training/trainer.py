@@ -104,7 +104,7 @@ def demo_cache_dir() -> Path:
 def obtain_demos(cfg: TrainConfig, overrides: dict, progress: bool = False, log=print) -> TensorDictBase:
     """Load ``cfg.demos`` (validated against the env), or generate the expert dataset for the preset and
     cache it (atomically) under ``$MIXTURE_CACHE/demos``."""
-    from mixture.data import generate_demos, load_demos, save_demos
+    from mixture.data import DatasetError, generate_demos, load_demos, save_demos
 
     env_cfg = resolve(cfg.env, **overrides)
     if cfg.demos:
@@ -116,13 +116,18 @@ def obtain_demos(cfg: TrainConfig, overrides: dict, progress: bool = False, log=
     if comm:
         name += f"_comm{comm}{'null' if overrides.get('null_message') else ''}"
     path = demo_cache_dir() / name
+    stale = False
     if path.exists():
-        return load_demos(path, env_cfg)
+        try:
+            return load_demos(path, env_cfg)
+        except DatasetError as err:  # written by another mixture version, or damaged: regenerate it
+            log(f"cached demonstrations at {path} are unusable ({err}); regenerating")
+            stale = True
     log(f"generating {cfg.demo_timesteps} expert demonstration steps for {cfg.env} -> {path}")
     td = generate_demos(cfg.env, cfg.demo_timesteps, seed=0, comm_size=comm,
                         null_message=bool(overrides.get("null_message")), progress=progress, **base)
     try:
-        save_demos(td, path)
+        save_demos(td, path, overwrite=stale)
     except FileExistsError:  # another run cached it meanwhile
         pass
     return load_demos(path, env_cfg)

@@ -134,3 +134,20 @@ def test_example_script_runs(tmp_path):
                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "iteration    1" in out.stdout and "steps-to-finish" in out.stdout
+
+
+def test_a_damaged_cached_dataset_is_regenerated(tmp_path, monkeypatch):
+    from mixture.data import load_demos
+    from mixture.training.trainer import obtain_demos
+
+    monkeypatch.setenv("MIXTURE_CACHE", str(tmp_path / "cache"))
+    cfg = make_config("pp-5x5", "mixture", demo_timesteps=200)
+    first = obtain_demos(cfg, {}, log=lambda *_: None).clone()  # memory-mapped: copy before damaging
+    (path,) = list((tmp_path / "cache" / "demos").iterdir())
+    data_files = sorted(p for p in (path / "data").rglob("*.memmap"))
+    data_files[0].write_bytes(b"garbage")
+    messages = []
+    again = obtain_demos(cfg, {}, log=messages.append)
+    assert any("unusable" in m for m in messages)
+    assert (again == first).all()
+    load_demos(path)  # the cache is whole again

@@ -38,11 +38,12 @@ class MetricsLog:
             return self._backend
         from torchrl.record.loggers import get_logger
 
-        kwargs = {}
-        if self.backend_name == "wandb":
-            kwargs["wandb_kwargs"] = {"project": "mixture", "save_dir": str(self.path.parent)}
-        self._backend = get_logger(self.backend_name, logger_name=str(self.path.parent / self.backend_name),
-                                   experiment_name=self.exp_name, **kwargs)
+        kwargs, log_dir = {}, self.path.parent / self.backend_name
+        if self.backend_name == "wandb":  # writes <run dir>/wandb/; WANDB_MODE=offline needs no network
+            kwargs["wandb_kwargs"] = {"project": "mixture"}
+            log_dir = self.path.parent
+        self._backend = get_logger(self.backend_name, logger_name=str(log_dir), experiment_name=self.exp_name,
+                                   **kwargs)
         if self.config is not None:
             import dataclasses
             try:

@@ -48,8 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", default=None, help="also write the training curve to this PNG")
     p.set_defaults(func=cmd_train)
 
-    e = sub.add_parser("eval", help="evaluate a run's best checkpoint in steps-to-finish")
-    e.add_argument("run_dir")
+    e = sub.add_parser("eval", help="evaluate runs' best checkpoints in steps-to-finish (IQM across runs)")
+    e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--checkpoint", choices=["best", "last"], default="best")
     e.add_argument("--greedy", action="store_true")
@@ -108,19 +108,29 @@ def cmd_train(args) -> int:
 
 
 def cmd_eval(args) -> int:
+    import numpy as np
     import torch
 
     from mixture.training.evaluation import evaluate, make_policy_env
+    from mixture.training.stats import bootstrap_iqm, iqm
     from mixture.training.trainer import env_overrides, load_run
 
-    cfg, policy, state = load_run(args.run_dir, args.checkpoint)
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(args.seed)
-    env = make_policy_env(cfg.env, args.episodes, args.seed, [policy.make_tensordict_primer()],
-                          **env_overrides(cfg))
-    result = evaluate(policy, env, greedy=args.greedy)
-    result.update(checkpoint=args.checkpoint, iteration=state["iteration"], frames=state["frames"])
-    print(json.dumps(result))
+    means = []
+    for run_dir in args.run_dirs:
+        cfg, policy, state = load_run(run_dir, args.checkpoint)
+        torch.set_num_threads(cfg.threads)
+        torch.manual_seed(args.seed)
+        env = make_policy_env(cfg.env, args.episodes, args.seed, [policy.make_tensordict_primer()],
+                              **env_overrides(cfg))
+        result = evaluate(policy, env, greedy=args.greedy)
+        result.update(run=str(run_dir), checkpoint=args.checkpoint, iteration=state["iteration"],
+                      frames=state["frames"])
+        means.append(result["episode_len_mean"])
+        print(json.dumps(result))
+    if len(means) > 1:
+        lo, mid, hi = bootstrap_iqm(np.asarray(means)[:, None])
+        print(json.dumps({"runs": len(means), "episode_len_iqm": iqm(means), "bootstrap_mean": float(mid[0]),
+                          "ci95": [float(lo[0]), float(hi[0])]}))
     return 0
 
 

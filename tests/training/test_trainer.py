@@ -120,6 +120,10 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     assert main(["eval", str(run), "--episodes", "5"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["episodes"] == 5 and 1 <= result["episode_len_mean"] <= 20
+    assert main(["eval", str(run), str(run), "--episodes", "5"]) == 0
+    agg = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert agg["runs"] == 2 and agg["episode_len_iqm"] == result["episode_len_mean"]
+    assert agg["ci95"][0] <= agg["episode_len_iqm"] <= agg["ci95"][1]
     assert main(["plot", str(run), "--out", str(tmp_path / "p.png")]) == 0
 
 

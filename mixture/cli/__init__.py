@@ -1,5 +1,7 @@
-"""The ``mixture`` command line. Each subcommand lives in its own module with a ``register(subparsers)``
-function that adds its parser and sets ``func`` (called with the parsed namespace; returns an exit code).
+"""mixture: train robot teams to act and communicate from demonstrations (MixTURE, TorchRL-native).
+
+Each subcommand lives in its own module of ``mixture.cli`` with a ``register(subparsers)`` function that
+adds its parser and sets ``func`` (called with the parsed namespace; returns an exit code).
 """
 
 from __future__ import annotations

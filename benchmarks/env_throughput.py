@@ -54,12 +54,22 @@ def measure(preset: str, num_envs: int, repeats: int) -> dict:
 
 
 def peak_memory_mib(preset: str, num_envs: int, threads: int) -> float:
+    # ru_maxrss survives exec on Linux (a child of a big parent starts at the parent's size), so read the
+    # peak of the child's own address space (VmHWM) where /proc has it.
     code = (
         f"import resource, torch, sys; torch.set_num_threads({threads})\n"
-        "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "def peak_kib():\n"
+        "    try:\n"
+        "        for line in open('/proc/self/status'):\n"
+        "            if line.startswith('VmHWM:'):\n"
+        "                return int(line.split()[1])\n"
+        "    except OSError:\n"
+        "        pass\n"
+        "    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "base = peak_kib()\n"
         "sys.path.insert(0, '.'); from benchmarks.env_throughput import measure\n"
         f"measure({preset!r}, {num_envs}, 1)\n"
-        "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) / 1024)"
+        "print((peak_kib() - base) / 1024)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])

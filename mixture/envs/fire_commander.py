@@ -90,39 +90,42 @@ class FireCommanderEnv(GridEnv):
         return self.fy.long() * self.N + self.fx.long()
 
     def _apply(self, actions: torch.Tensor) -> torch.Tensor:
-        B, N = self.num_envs, self.N
-        burning_before = self.target.sum(-1, keepdim=True).float()
-        # Perception agents move.
+        N = self.N
+        burning_before = self.target.sum(-1, keepdim=True)
         ps, pe = self.slices["perception"]
-        nx, ny, inside = self._moved(actions[:, ps:pe], self.x[:, ps:pe], self.y[:, ps:pe])
-        self.x[:, ps:pe] = torch.where(inside, nx, self.x[:, ps:pe])
-        self.y[:, ps:pe] = torch.where(inside, ny, self.y[:, ps:pe])
-        # Action agents douse the cell they stand on (action 5) or move.
         s, e = self.slices["action"]
-        a, x, y = actions[:, s:e], self.x[:, s:e], self.y[:, s:e]
-        cell = y * N + x
+        # Action agents douse the cell they stand on (action 5: they stay) or move; perception agents move.
+        cells = torch.add(self.x, self.y, alpha=N)
+        cell, a = cells[:, s:e], actions[:, s:e]
         douse = (a == SPECIAL) & self.target.gather(1, cell)
-        same = cell.unsqueeze(-1) == cell.unsqueeze(-2)  # [B, j, k]
-        first = douse & ~(same & douse.unsqueeze(1) & self._earlier).any(-1)  # earlier agent doused it
-        doused = torch.zeros(B, N * N, device=self.device).scatter_add_(1, cell, douse.float()) > 0
-        fcell = self.front_cells()
-        killed = self.alive & doused.gather(1, fcell)
-        deleted = first & (
-            (fcell.unsqueeze(1) == cell.unsqueeze(-1)) & killed.unsqueeze(1)
-        ).any(-1)  # [B, n_action]: this agent deleted a front
-        self.target &= ~doused
-        self.alive &= ~killed
-        self.num_extinguished += first.sum(-1)
-        nx, ny, inside = self._moved(a, x, y)
-        self.x[:, s:e] = torch.where(inside, nx, x)
-        self.y[:, s:e] = torch.where(inside, ny, y)
+        new = self._move_cells(cells, actions)
+        self._set_cells(new)
+        self._cells_cache = new
+        # ``+ 0.0`` as the bonus sum always did (it turns -0.0 into 0.0 when nothing burns).
+        per_env = burning_before.to(torch.float32) * FIRE_REWARD
+        rewards = torch.add(per_env.expand(self.num_envs, self.n_agents), 0.0)
+        if douse.any():
+            fcell = self.front_cells()
+            was = self.target.gather(1, fcell)
+            # A cell is doused when any agent on it douses: min over "keeps" (0 = doused) of those agents.
+            self.target.view(torch.uint8).scatter_reduce_(1, cell, (~douse).view(torch.uint8), "amin")
+            killed = self.alive & was & ~self.target.gather(1, fcell)  # fronts in doused cells
+            self.alive &= ~killed
+            self.num_extinguished += burning_before.squeeze(-1) - self.target.sum(-1)
+            hit = killed.any(-1).nonzero().squeeze(-1)
+            if hit.numel():
+                self._source_bonus(rewards, hit, cell[hit], douse[hit], fcell[hit], killed[hit], s, e, ps, pe)
         self._propagate(None)
-        # Rewards.
-        rewards = burning_before.expand(B, self.n_agents) * FIRE_REWARD
-        bonus = torch.zeros_like(rewards)
-        bonus[:, s:e] = deleted.float() * SOURCE_BONUS
-        bonus[:, ps:pe] = deleted.any(-1, keepdim=True).float() * SOURCE_BONUS
-        return rewards + bonus
+        return rewards
+
+    def _source_bonus(self, rewards, rows, cell, douse, fcell, killed, s, e, ps, pe) -> None:
+        """Add the +10 source bonus in envs ``rows`` where a front was deleted: to the action agent that
+        deleted it (the first one dousing that cell) and to every perception agent."""
+        same = cell.unsqueeze(-1) == cell.unsqueeze(-2)  # [R, j, k]
+        first = douse & ~(same & douse.unsqueeze(1) & self._earlier).any(-1)  # no earlier agent doused it
+        deleted = first & ((fcell.unsqueeze(1) == cell.unsqueeze(-1)) & killed.unsqueeze(1)).any(-1)
+        rewards[rows, s:e] += deleted.to(torch.float32) * SOURCE_BONUS
+        rewards[rows, ps:pe] += SOURCE_BONUS  # a front was deleted in each of these envs
 
     def _propagate(self, idx: torch.Tensor | None) -> None:
         """Move every live front of envs ``idx`` (all when ``None``) one step and ignite its cell."""
@@ -144,9 +147,13 @@ class FireCommanderEnv(GridEnv):
         self._ignite(sel, fy.long() * N + fx.long(), alive)
 
     def _ignite(self, sel, cells: torch.Tensor, alive: torch.Tensor) -> None:
-        lit = torch.zeros(cells.shape[0], self.N * self.N, device=self.device)
-        lit.scatter_add_(1, cells, alive.float())
-        self.target[sel] = self.target[sel] | (lit > 0)
+        """Set the cells ``[R, F]`` of the live fronts of envs ``sel`` on fire."""
+        if isinstance(sel, slice) and sel == slice(None):
+            self.target.view(torch.uint8).scatter_reduce_(1, cells, alive.view(torch.uint8), "amax")
+            return
+        target = self.target[sel]
+        target.view(torch.uint8).scatter_reduce_(1, cells, alive.view(torch.uint8), "amax")
+        self.target[sel] = target
 
     def _success(self) -> torch.Tensor:
         return ~self.target.any(-1)

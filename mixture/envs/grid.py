@@ -82,20 +82,76 @@ class GridEnv(EnvBase):
         self._group_plane = (plane * N * N).to(dev).expand(B, A)  # offset of each agent's class plane
         self._ones_agents = torch.ones(B, A, device=dev)
 
-        # Vision: padded grid of channel bits [B, P*P] (boundary bit preset in the padding), crop offsets.
-        self.n_channels = C = config.n_channels()
-        assert C <= 8, "vision channels are packed as bits of a uint8"
-        ar = torch.arange(2 * v + 1, device=dev)
-        self._offsets = (ar[:, None] * self.P + ar[None, :]).reshape(-1)  # row-major over (dy, dx)
-        self._shifts = torch.arange(C, dtype=torch.uint8, device=dev).view(C, 1)
-        boundary = torch.full((self.P, self.P), 1 << (C - 1), dtype=torch.uint8, device=dev)
-        boundary[v : v + N, v : v + N] = 0
-        self._grid = boundary.reshape(1, -1).repeat(B, 1)  # [B, P*P] channel bits, boundary preset
+        # Moves: ``_move[cell * 6 + action]`` is the cell after the action (a move off the grid stays).
+        NN, P = N * N, self.P
+        cell = torch.arange(NN)
+        cx, cy = cell % N, cell // N
+        nx = cx[:, None] + torch.tensor(ACTION_DX)
+        ny = cy[:, None] + torch.tensor(ACTION_DY)
+        inside = (nx >= 0) & (nx < N) & (ny >= 0) & (ny < N)
+        self._move = torch.where(inside, ny * N + nx, cell[:, None]).reshape(-1).to(dev)
+        self._cell_x, self._cell_y = cx.to(dev), cy.to(dev)
         self._pos_scale = 2.0 / max(N - 1, 1)
+        # ``pos`` of every cell, computed exactly as ``xy.float() * scale - 1`` would be.
+        self._pos_lut = (torch.stack((cx, cy), dim=-1).to(torch.float32) * self._pos_scale - 1.0).to(dev)
+
+        # Vision: every channel of the padded grid is kept as one bit mask per padded row (``_rows``
+        # ``[B, C, P]``, bit ``X`` = padded column ``X``; the boundary channel is preset). A crop row of
+        # channel ``c`` for an agent at ``(x, y)`` is ``(_rows[c, y + dy] >> x) & (2^K - 1)``, and a
+        # ``[2^K, K]`` table turns those K-bit codes into K floats, already in channel-major order.
+        self.n_channels = C = config.n_channels()
+        K = 2 * v + 1
+        self._K = K
+        self._lut_vision = K <= 12 and P <= 62
+        if self._lut_vision:
+            G = len(self.groups)
+            rdt = torch.int32 if P <= 30 else torch.int64
+            full = (1 << P) - 1
+            rows = torch.zeros(C, P, dtype=torch.int64)
+            rows[C - 1] = full
+            rows[C - 1, v : v + N] = full ^ (((1 << N) - 1) << v)
+            self._rows = rows.to(rdt).unsqueeze(0).repeat(B, 1, 1).to(dev)
+            self._row_dtype = rdt
+            self._row_off = (torch.arange(C)[:, None] * P + torch.arange(K)[None, :]).reshape(-1).to(dev)
+            self._row_mask = (1 << K) - 1
+            # Target rows: mask of row Y = sum of 2^(X+v) over burning X (float sums of distinct powers of two
+            # are exact below 2^24; float64 beyond).
+            wdt = torch.float32 if N + v <= 24 else torch.float64
+            self._row_weights = (2.0 ** (torch.arange(N, dtype=torch.float64) + v)).to(wdt).to(dev)
+            self._trows = torch.zeros(B, N, dtype=rdt, device=dev)  # cached target rows of all envs
+            self._trows_src: torch.Tensor | None = None
+            self._trows_version = -1
+            # Agent rows: one agent per occupied cell (the one whose id survives a scatter) adds its bit.
+            self._cell_bit = (1 << (cx + v)).to(rdt).to(dev)
+            self._cell_row = (cy + v).to(dev)
+            plane_row = torch.cat([torch.full((n,), c * P, dtype=torch.long)
+                                   for c, n in enumerate(self.sizes)])
+            self._agent_row_off = plane_row.to(dev).expand(B, A)
+            self._agent_ids = torch.arange(A, dtype=torch.uint8).to(dev).expand(B, A)
+            self._winner = torch.zeros(B, G * NN, dtype=torch.uint8, device=dev)
+            codes = torch.arange(1 << K)[:, None]
+            self._code_lut = ((codes >> torch.arange(K)) & 1).to(torch.float32).to(dev)  # [2^K, K]
+        if C <= 8:  # the bit-packed crop: used for wide FOVs (and as the reference of the tests)
+            ar = torch.arange(K, device=dev)
+            self._offsets = (ar[:, None] * P + ar[None, :]).reshape(-1)  # row-major over (dy, dx)
+            self._shifts = torch.arange(C, dtype=torch.uint8, device=dev).view(C, 1)
+            boundary = torch.full((P, P), 1 << (C - 1), dtype=torch.uint8, device=dev)
+            boundary[v : v + N, v : v + N] = 0
+            self._grid = boundary.reshape(1, -1).repeat(B, 1)  # [B, P*P] channel bits, boundary preset
+        sens = [a for s, e in self._sensing_rows for a in range(s, e)]
+        self._n_sensing = len(sens)
+        if sens and sens == list(range(sens[0], sens[-1] + 1)):
+            self._sens_index = slice(sens[0], sens[-1] + 1)
+        else:
+            self._sens_index = torch.tensor(sens, dtype=torch.long, device=dev)
+        self._highs = [config.n_actions(g) for g in self.groups]
+        self._cells_cache: torch.Tensor | None = None
 
         # Communication: for each receiver, the senders in sorted ``other_<class>_<k>`` order.
         if self.comm_size:
             self._senders = torch.tensor(self._sender_order(), dtype=torch.long, device=dev)
+            M, Md = self.comm_size, config.message_dim()
+            self._message_lut = torch.eye(M, dtype=torch.float32, device=dev)[:, :Md].contiguous()
         self._reset_buffer: TensorDict | None = None
         self._make_specs()
         self.set_seed(self._default_seed() if seed is None else seed)
@@ -202,11 +258,21 @@ class GridEnv(EnvBase):
         inside = (nx >= 0) & (nx < N) & (ny >= 0) & (ny < N)
         return nx, ny, inside
 
+    def _move_cells(self, cells: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Cell after each action (``[B, k]`` flat cells and actions); a move off the grid stays."""
+        return self._move.take(torch.add(actions, cells, alpha=6))
+
+    def _set_cells(self, cells: torch.Tensor) -> None:
+        """Write ``[B, A]`` flat cells of all agents to ``x`` / ``y``."""
+        flat = cells.reshape(-1)
+        torch.index_select(self._cell_x, 0, flat, out=self.x.view(-1))
+        torch.index_select(self._cell_y, 0, flat, out=self.y.view(-1))
+
     def _read_actions(self, td: TensorDictBase, key: str = "action") -> torch.Tensor:
         """All groups' ``key`` actions, validated and concatenated to ``[B, A]`` int64."""
         parts = []
-        for g, n in zip(self.groups, self.sizes):
-            high = self.config.n_actions(g) if key == "action" else self.comm_size
+        for g, n, n_act in zip(self.groups, self.sizes, self._highs):
+            high = n_act if key == "action" else self.comm_size
             a = td.get((g, key), None)
             if a is None:
                 raise KeyError(f"missing action {(g, key)!r}; expected int64 of shape "
@@ -223,7 +289,7 @@ class GridEnv(EnvBase):
                 raise ValueError(f"{(g, key)!r} has dtype {a.dtype}; expected an integer dtype (int64) "
                                  f"with values in [0, {high - 1}]")
             lo, hi = torch.aminmax(a)
-            if lo < 0 or hi >= high:
+            if lo.item() < 0 or hi.item() >= high:
                 bad = a[(a < 0) | (a >= high)][0].item()
                 meaning = ""
                 if key == "action":
@@ -241,13 +307,65 @@ class GridEnv(EnvBase):
     def _sel(t: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
         return t if rows is None else t[rows]
 
+    def _cells_of(self, rows: torch.Tensor | None) -> torch.Tensor:
+        """Flat cells ``[R, A]`` (the step's cached cells when it has just computed them)."""
+        if rows is None and self._cells_cache is not None:
+            return self._cells_cache
+        return torch.add(self._sel(self.x, rows), self._sel(self.y, rows), alpha=self.N)
+
     def _vision(self, state: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
         """Flat FOV crops of every sensing agent, ``[R, A_s, C*(2v+1)^2]`` (channel-major).
 
-        Every cell of a padded ``[R, P*P]`` grid holds its channels as bits (bit ``c`` = channel ``c`` of
-        ``state``'s ``[R, G+1, N, N]`` planes, present; the top bit = boundary, set once in the padding);
-        one flat gather reads all crops and a shift-and-mask unpacks them channel-major.
+        ``state`` holds the ``[R, G+1, N, N]`` planes of :meth:`global_state`; a channel is "present" where
+        its plane is > 0, and the last channel is the boundary. See ``__init__`` for the row-mask scheme.
         """
+        if not self._lut_vision:
+            assert self.n_channels <= 8, "vision channels are packed as bits of a uint8"
+            return self._vision_bits(state, rows)
+        R = state.shape[0]
+        N, v, G = self.N, self.v, len(self.groups)
+        rows_buf = self._rows[:R]
+        # Agent channels.
+        cells = self._cells_of(rows)
+        gcell = torch.add(cells, self._group_plane[:R])
+        ids = self._agent_ids[:R]
+        winner = self._winner[:R]
+        winner.scatter_(1, gcell, ids)
+        first = winner.gather(1, gcell) == ids
+        bit = self._cell_bit.take(cells)
+        bit.mul_(first)
+        rows_buf[:, :G].zero_()
+        row = torch.add(self._cell_row.take(cells), self._agent_row_off[:R])
+        rows_buf.view(R, -1).scatter_add_(1, row, bit)
+        # Target channel.
+        rows_buf[:, G, v : v + N] = self._target_rows(rows)
+        # Crops: K-bit codes per (agent, channel, dy), then the lookup table.
+        sx = self._sel(self.x, rows)[:, self._sens_index]
+        sy = self._sel(self.y, rows)[:, self._sens_index]
+        As = sx.shape[1]
+        idx = torch.add(sy.unsqueeze(-1), self._row_off).view(R, -1)  # [R, As*C*K]: (agent, channel, dy)
+        codes = rows_buf.view(R, -1).gather(1, idx).view(R, As, -1)
+        codes >>= sx.to(self._row_dtype).unsqueeze(-1)
+        codes &= self._row_mask
+        return torch.nn.functional.embedding(codes, self._code_lut).view(R, As, -1)
+
+    def _target_rows(self, rows: torch.Tensor | None) -> torch.Tensor:
+        """Row masks of the target cells (bit ``X + v`` of row ``Y``), ``[R, N]``; cached for all envs
+        until ``target`` is written to (its ``_version`` moves)."""
+        N = self.N
+        if rows is None and self._trows_src is self.target and self._trows_version == self.target._version:
+            return self._trows
+        t = self._sel(self.target, rows)
+        w = self._row_weights
+        bits = torch.mv(t.view(torch.uint8).view(-1, N).to(w.dtype), w).view(-1, N)
+        if rows is not None:
+            return bits.to(self._row_dtype)
+        self._trows.copy_(bits)
+        self._trows_src, self._trows_version = self.target, self.target._version
+        return self._trows
+
+    def _vision_bits(self, state: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """:meth:`_vision` for wide FOVs: a bit-packed uint8 padded grid, one gather, shift-and-mask."""
         R = state.shape[0]
         N, v, P = self.N, self.v, self.P
         code = (state[:, 0] > 0).to(torch.uint8)
@@ -264,45 +382,43 @@ class GridEnv(EnvBase):
 
     def _positions(self, rows: torch.Tensor | None = None) -> torch.Tensor:
         """``pos`` of every agent, ``[R, A, 2]`` = ``(2x/(N-1) - 1, 2y/(N-1) - 1)``."""
-        xy = torch.stack((self._sel(self.x, rows), self._sel(self.y, rows)), dim=-1)
-        return xy.to(torch.float32) * self._pos_scale - 1.0
+        return torch.nn.functional.embedding(self._cells_of(rows), self._pos_lut)
 
     def _incoming(self, rows: torch.Tensor | None = None) -> torch.Tensor:
         """Other agents' previous messages, ``[R, A, (A-1)*message_dim]``."""
-        M = self.comm_size
         messages = self._sel(self.messages, rows)
-        onehot = torch.nn.functional.one_hot(messages, M).to(torch.float32)
-        if self.null_message:
-            onehot = onehot[..., : M - 1]
-        return onehot[:, self._senders].reshape(messages.shape[0], self.n_agents, -1)
+        sent = messages[:, self._senders]  # [R, A, A-1]
+        onehot = torch.nn.functional.embedding(sent, self._message_lut)
+        return onehot.view(messages.shape[0], self.n_agents, -1)
 
     def _observations(self, state: torch.Tensor, rows: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """``{group: [R, n_g, obs_dim_g]}``: incoming messages (comm), ``pos``, vision (sensing groups)."""
-        pos = self._positions(rows)
+        cells = self._cells_of(rows)
         vision = self._vision(state, rows) if self.sensing else None
         incoming = self._incoming(rows) if self.comm_size else None
+        emb = torch.nn.functional.embedding
         out, k = {}, 0
         for g in self.groups:
             s, e = self.slices[g]
-            parts = [pos[:, s:e]]
+            pos = emb(cells[:, s:e], self._pos_lut)
+            parts = [pos]
             if g in SENSING_GROUPS:
                 n = e - s
                 parts.append(vision[:, k : k + n])
                 k += n
             if incoming is not None:
                 parts.insert(0, incoming[:, s:e])
-            out[g] = torch.cat(parts, dim=-1)
+            out[g] = torch.cat(parts, dim=-1) if len(parts) > 1 else pos
         return out
 
     def global_state(self, rows: torch.Tensor | None = None) -> torch.Tensor:
         """Occupancy planes ``[R, n_groups + 1, N, N]``: agents per class (counts), then the targets."""
         N, G = self.N, len(self.groups)
-        cells = self._sel(self.y, rows) * N + self._sel(self.x, rows)
+        cells = self._cells_of(rows)
         R = cells.shape[0]
-        planes = torch.zeros(R, (G + 1) * N * N, device=self.device)
-        planes.scatter_add_(1, self._group_plane[:R] + cells, self._ones_agents[:R])
-        planes = planes.view(R, G + 1, N * N)
-        planes[:, G] = self._sel(self.target, rows)
+        planes = torch.zeros(R, G + 1, N * N, device=self.device)  # one memset beats a strided fill
+        planes[:, G].copy_(self._sel(self.target, rows).view(torch.uint8))  # uint8 -> float is fast
+        planes.view(R, -1).scatter_add_(1, torch.add(cells, self._group_plane[:R]), self._ones_agents[:R])
         return planes.view(R, G + 1, N, N)
 
     def _extra_obs(self, rows: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -311,7 +427,9 @@ class GridEnv(EnvBase):
 
     def _output(self, rewards: torch.Tensor | None, terminated=None, truncated=None,
                 rows: torch.Tensor | None = None) -> TensorDict:
-        """The step / reset TensorDict (no rewards at reset) for all envs or for ``rows``."""
+        """The step / reset TensorDict (no rewards at reset) for all envs or for ``rows``.
+
+        Every tensor in it is new (or a view of a new one): the env never writes to it again."""
         state = self.global_state(rows)
         R = state.shape[0]
         obs = self._observations(state, rows)
@@ -320,20 +438,22 @@ class GridEnv(EnvBase):
             truncated = terminated
         done = terminated | truncated
         out = {}
+        dev = self.device
         for g, n in zip(self.groups, self.sizes):
+            shape, stride = (R, n, 1), (1, 0, 1)  # the team flag repeated for every agent
             sub = {"observation": obs[g],
-                   "done": done.unsqueeze(1).expand(R, n, 1),
-                   "terminated": terminated.unsqueeze(1).expand(R, n, 1),
-                   "truncated": truncated.unsqueeze(1).expand(R, n, 1)}
+                   "done": done.as_strided(shape, stride),
+                   "terminated": terminated.as_strided(shape, stride),
+                   "truncated": truncated.as_strided(shape, stride)}
             if rewards is not None:
                 s, e = self.slices[g]
                 sub["reward"] = rewards[:, s:e].unsqueeze(-1)
-            out[g] = TensorDict(sub, batch_size=(R, n), device=self.device)
+            out[g] = TensorDict(sub, batch_size=(R, n), device=dev)
         out.update(done=done, terminated=terminated, truncated=truncated, state=state,
                    episode_len=self._sel(self.t, rows).unsqueeze(-1).clone(),
                    won=self._sel(self.won, rows).unsqueeze(-1).clone())
         out.update(self._extra_obs(rows))
-        return TensorDict(out, batch_size=(R,), device=self.device)
+        return TensorDict(out, batch_size=(R,), device=dev)
 
     # ------------------------------------------------------------------ reset / step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDict:
@@ -366,6 +486,7 @@ class GridEnv(EnvBase):
         actions = self._read_actions(tensordict)
         messages = self._read_actions(tensordict, "message") if self.comm_size else None
         self.t += 1
+        self._cells_cache = None
         rewards = self._apply(actions)
         success = self._success()
         self.won |= success
@@ -373,7 +494,10 @@ class GridEnv(EnvBase):
             self.messages.copy_(messages)  # never alias the caller's tensor
         terminated = success.unsqueeze(-1)
         truncated = ((self.t >= self.config.max_steps) & ~success).unsqueeze(-1)
-        return self._output(rewards, terminated, truncated)
+        try:
+            return self._output(rewards, terminated, truncated)
+        finally:
+            self._cells_cache = None
 
     def _apply(self, actions: torch.Tensor) -> torch.Tensor:
         """Apply ``[B, A]`` actions; return env rewards ``[B, A]``."""

@@ -38,16 +38,12 @@ class PredatorCaptureEnv(PredatorPreyEnv):
         self.captured[idx] = False
 
     def _apply(self, actions: torch.Tensor) -> torch.Tensor:
+        # Predators on the prey are frozen and capture agents on the prey cannot move: one rule for all.
         ps, pe = self.slices["predator"]
         cs, ce = self.slices["capture"]
-        self._pred_on_prey = self._move_predators(actions, ps, pe)
-        x, y, a = self.x[:, cs:ce], self.y[:, cs:ce], actions[:, cs:ce]
-        on_prey = self._on_prey(x, y)
-        self.captured |= on_prey & (a == SPECIAL)
-        nx, ny, inside = self._moved(a, x, y)
-        go = inside & ~on_prey
-        self.x[:, cs:ce] = torch.where(go, nx, x)
-        self.y[:, cs:ce] = torch.where(go, ny, y)
+        on = self._move_all(actions)
+        self.captured |= on[:, cs:ce] & (actions[:, cs:ce] == SPECIAL)
+        self._pred_on_prey = self.target.gather(1, self._cells_cache[:, ps:pe])
         done = torch.cat([self._pred_on_prey, self.captured], dim=1)
         return torch.where(done, 0.0, TIME_REWARD)
 

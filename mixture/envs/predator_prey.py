@@ -27,20 +27,19 @@ class PredatorPreyEnv(GridEnv):
     def _on_prey(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         return self.target.gather(1, y * self.N + x)
 
-    def _move_predators(self, actions: torch.Tensor, s: int, e: int) -> torch.Tensor:
-        """Move predators ``s:e`` (frozen on prey); return whether each ends on a prey cell."""
-        x, y = self.x[:, s:e], self.y[:, s:e]
-        frozen = self._on_prey(x, y)
-        nx, ny, inside = self._moved(actions[:, s:e], x, y)
-        go = inside & ~frozen
-        self.x[:, s:e] = torch.where(go, nx, x)
-        self.y[:, s:e] = torch.where(go, ny, y)
-        return self._on_prey(self.x[:, s:e], self.y[:, s:e])
+    def _move_all(self, actions: torch.Tensor) -> torch.Tensor:
+        """Move every agent (one on a prey cell stays); return whether each was on a prey cell before."""
+        cells = torch.add(self.x, self.y, alpha=self.N)
+        on = self.target.gather(1, cells)
+        new = torch.where(on, cells, self._move_cells(cells, actions))
+        self._set_cells(new)
+        self._cells_cache = new
+        return on
 
     def _apply(self, actions: torch.Tensor) -> torch.Tensor:
-        s, e = self.slices["predator"]
-        self._pred_on_prey = self._move_predators(actions, s, e)
-        return torch.where(self._pred_on_prey, 0.0, TIME_REWARD)
+        self._move_all(actions)
+        self._pred_on_prey = on = self.target.gather(1, self._cells_cache)
+        return torch.where(on, 0.0, TIME_REWARD)
 
     def _success(self) -> torch.Tensor:
         return self._pred_on_prey.all(-1)

@@ -45,6 +45,8 @@ class StreamRNG:
         self.seeds = torch.zeros(num_envs, dtype=torch.int64, device=self.device)
         self.counters = torch.zeros(num_envs, dtype=torch.int64, device=self.device)
         self._j = {}
+        self._seed_key = None  # cached ``_mix(seeds ^ _SALT)``, keyed by the version of ``seeds``
+        self._seed_version = -1
 
     def seed(self, seeds: torch.Tensor) -> None:
         """Set every stream's seed (``[num_envs]`` int64) and reset the counters."""
@@ -53,13 +55,18 @@ class StreamRNG:
 
     def _bits(self, idx: torch.Tensor | None, k: int) -> torch.Tensor:
         """Raw int64 hashes ``[len(idx), k]`` for the envs ``idx`` (all envs when ``None``)."""
+        # ``_mix(seeds ^ _SALT)`` only changes with the seeds: cache it (``_version`` counts in-place writes,
+        # so direct writes to ``seeds`` are seen too).
+        if self._seed_version != self.seeds._version or self._seed_key is None:
+            self._seed_key = _mix(self.seeds ^ _SALT)
+            self._seed_version = self.seeds._version
         if idx is None:
-            seeds, ctr = self.seeds, self.counters
             self.counters += 1
+            seed_key, ctr = self._seed_key, self.counters  # the advanced counters (as it always was)
         else:
-            seeds, ctr = self.seeds[idx], self.counters[idx]
+            seed_key, ctr = self._seed_key[idx], self.counters[idx]
             self.counters[idx] = ctr + 1
-        key = _mix(_mix(seeds ^ _SALT) + ctr * _C1)
+        key = _mix(seed_key + ctr * _C1)
         j = self._j.get(k)
         if j is None:
             j = self._j[k] = torch.arange(1, k + 1, dtype=torch.int64, device=self.device) * _GOLDEN

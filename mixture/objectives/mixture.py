@@ -60,18 +60,10 @@ class MixTURELoss(LossModule):
     """
 
     @dataclass
-    class _AcceptedKeys:
+    class _AcceptedKeys(PPOLoss._AcceptedKeys):
+        """PPO's keys (forwarded to the PPO term) plus the expert sub-TensorDict."""
+
         expert: NestedKey = "expert"
-        action: str = "action"
-        message: str = "message"
-        sample_log_prob: str = "action_log_prob"
-        value: str = "state_value"
-        advantage: str = "advantage"
-        value_target: str = "value_target"
-        reward: str = "reward"
-        done: str = "done"
-        terminated: str = "done"
-        mask: NestedKey = ("collector", "mask")
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys

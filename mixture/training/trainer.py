@@ -140,7 +140,8 @@ class Trainer:
         cfg: a :class:`TrainConfig` (``None`` fields are filled from the per-difficulty defaults).
         out: the run directory (``config.json``, ``metrics.csv``, ``checkpoints/``, ``summary.json``).
         demos: a demonstration TensorDict (default: ``cfg.demos`` or the cached expert dataset).
-        logger: ``MetricsLog`` extra backend name (``"csv"`` only writes ``metrics.csv``).
+        log: a ``print``-like callable for messages (demo generation, resume).
+        progress: show a tqdm progress bar (frames/s, latest evaluation).
     """
 
     def __init__(self, cfg: TrainConfig, out: str | os.PathLike, *, demos: TensorDictBase | None = None,

@@ -29,7 +29,7 @@ def main() -> None:
     p.add_argument("--width", type=int, default=None)
     args = p.parse_args()
 
-    from mixture.cli.train import FAST_MINIBATCH_FACTOR, FAST_PROFILE
+    from mixture.cli.train import FAST_LR_FACTOR, FAST_MINIBATCH_FACTOR, FAST_PROFILE
     from mixture.training.config import make_config
     from mixture.training.trainer import Trainer
 
@@ -40,8 +40,9 @@ def main() -> None:
     if args.fast:
         over.update(FAST_PROFILE)
         over["threads"] = args.threads if args.threads != 1 else FAST_PROFILE["threads"]
-        base = make_config(args.env, args.algo).segments_per_minibatch
-        over["segments_per_minibatch"] = FAST_MINIBATCH_FACTOR * base
+        base = make_config(args.env, args.algo)
+        over["segments_per_minibatch"] = FAST_MINIBATCH_FACTOR * base.segments_per_minibatch
+        over["lr"] = FAST_LR_FACTOR * base.lr
     cfg = make_config(args.env, args.algo, **over)
     torch.set_num_threads(over["threads"])
     with tempfile.TemporaryDirectory() as tmp:

@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_override(p, "demo_timesteps", int, "expert timesteps to generate when no --demos (10000)")
     p.add_argument("--greedy-eval", action="store_true", help="evaluate with argmax actions")
     p.add_argument("--fast", action="store_true", help="the fast profile: 256 envs, 16384 frames per "
-                   "iteration, 16x larger minibatches, 2 threads (see docs/training.md)")
+                   "iteration, 16x larger minibatches, 3x learning rate, 2 threads (see docs/training.md)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--plot", default=None, help="also write the training curve to this PNG")
     p.set_defaults(func=cmd_train)
@@ -66,6 +66,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 #: second core; the paper's tiny minibatches do not). Measured in docs/training.md.
 FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384, "threads": 2}
 FAST_MINIBATCH_FACTOR = 16
+#: ... and a 3x learning rate (16x fewer gradient steps per frame; 3x measured best of {1x, 3x}).
+FAST_LR_FACTOR = 3.0
 
 
 def cmd_train(args) -> int:
@@ -80,9 +82,11 @@ def cmd_train(args) -> int:
     if args.fast:
         for k, v in FAST_PROFILE.items():
             overrides[k] = overrides[k] or v
+        base = make_config(args.env, args.algo)
         if overrides["segments_per_minibatch"] is None:
-            base = make_config(args.env, args.algo)
             overrides["segments_per_minibatch"] = FAST_MINIBATCH_FACTOR * base.segments_per_minibatch
+        if overrides["lr"] is None:
+            overrides["lr"] = FAST_LR_FACTOR * base.lr
     out = Path(args.out or f"runs/{args.algo}_{args.env}_s{args.seed}")
     overrides["out"] = str(out)
     cfg = make_config(args.env, args.algo, seed=args.seed, **overrides)

@@ -25,10 +25,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from mixture.algorithms import get_algorithm
-from mixture.envs import make
 from mixture.envs.presets import resolve
 from mixture.modules import (
     GAILReward,
@@ -203,8 +201,8 @@ class Trainer:
         # Environments.
         self.collector = None
         if algo.ppo:
-            base = make(cfg.env, num_envs=cfg.num_envs, seed=cfg.seed, **self.overrides)
-            self.env = TransformedEnv(base, Compose(InitTracker(), self.policy.make_tensordict_primer()))
+            primer = self.policy.make_tensordict_primer()
+            self.env = make_policy_env(cfg.env, cfg.num_envs, cfg.seed, [primer], **self.overrides)
             self.collector = Collector(self.env, self.policy,
                                        frames_per_batch=cfg.frames_per_batch,
                                        total_frames=-1, auto_register_policy_transforms=False)

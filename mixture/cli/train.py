@@ -6,8 +6,13 @@ import argparse
 import json
 from pathlib import Path
 
+#: Config fields set by ``_add_override`` flags (``cmd_train`` forwards every one of them).
+OVERRIDES: list[str] = []
+
 
 def _add_override(p, name, type_, help_):
+    if name not in OVERRIDES:
+        OVERRIDES.append(name)
     p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=type_, default=None, help=help_)
 
 
@@ -37,6 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_override(p, "num_envs", int, "parallel envs of the collector (default 64)")
     _add_override(p, "frames_per_batch", int, "frames per iteration (default 4096)")
     _add_override(p, "segments_per_minibatch", int, "8-step segments per minibatch (8 easy, 32 otherwise)")
+    _add_override(p, "ppo_epochs", int, "PPO epochs over each iteration's segments (3)")
     _add_override(p, "eval_every", int, "iterations between evaluations (10)")
     _add_override(p, "eval_episodes", int, "episodes per evaluation (100)")
     _add_override(p, "threads", int, "torch threads (1: tiny tensors are fastest on one thread)")
@@ -70,14 +76,12 @@ FAST_MINIBATCH_FACTOR = 16
 FAST_LR_FACTOR = 3.0
 
 
-def cmd_train(args) -> int:
+def config_from_args(args):
+    """``(TrainConfig, run_dir)`` from parsed ``mixture train`` arguments (``--fast`` applied)."""
     from mixture.training.config import make_config
-    from mixture.training.trainer import Trainer
 
     overrides = {k: getattr(args, k) for k in (
-        "frames", "discriminator", "comm", "bc", "mim_coef", "bc_coef", "iterations", "lr",
-        "discriminator_lr", "width", "num_envs", "frames_per_batch", "segments_per_minibatch",
-        "eval_every", "eval_episodes", "threads", "demo_timesteps", "demos", "logger")}
+        "frames", "discriminator", "comm", "bc", "demos", "logger", *OVERRIDES)}
     overrides["greedy_eval"] = args.greedy_eval
     if args.fast:
         for k, v in FAST_PROFILE.items():
@@ -89,7 +93,13 @@ def cmd_train(args) -> int:
             overrides["lr"] = FAST_LR_FACTOR * base.lr
     out = Path(args.out or f"runs/{args.algo}_{args.env}_s{args.seed}")
     overrides["out"] = str(out)
-    cfg = make_config(args.env, args.algo, seed=args.seed, **overrides)
+    return make_config(args.env, args.algo, seed=args.seed, **overrides), out
+
+
+def cmd_train(args) -> int:
+    from mixture.training.trainer import Trainer
+
+    cfg, out = config_from_args(args)
     if (out / "checkpoints" / "last.pt").exists() and not args.resume:
         raise ValueError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
     trainer = Trainer(cfg, out, progress=not args.no_progress)

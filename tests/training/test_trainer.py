@@ -91,6 +91,7 @@ def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypat
     (["train", "--env", "fc-9x9"], "unknown preset 'fc-9x9'"),
     (["train", "--env", "fc-5x5", "--lr", "-1"], "lr must be a non-negative number"),
     (["train", "--env", "fc-5x5", "--num-envs", "0"], "num_envs must be a positive integer"),
+    (["train", "--env", "fc-5x5", "--ppo-epochs", "0"], "ppo_epochs must be a positive integer"),
 ])
 def test_cli_config_errors_name_the_field(argv, match, capsys, tmp_path):
     assert main([*argv, "--out", str(tmp_path / "x")]) == 2
@@ -110,9 +111,10 @@ def test_a_dataset_for_another_preset_is_refused(tmp_path, capsys):
 def test_cli_train_eval_plot(tmp_path, capsys):
     run = tmp_path / "run"
     argv = ["train", "--env", "pp-5x5", "--iterations", "1", "--num-envs", "8", "--frames-per-batch", "128",
-            "--segments-per-minibatch", "4", "--eval-episodes", "4", "--demo-timesteps", "300", "--out",
-            str(run), "--no-progress", "--plot", str(tmp_path / "curve.png")]
+            "--segments-per-minibatch", "4", "--ppo-epochs", "2", "--eval-episodes", "4", "--demo-timesteps",
+            "300", "--out", str(run), "--no-progress", "--plot", str(tmp_path / "curve.png")]
     assert main(argv) == 0
+    assert json.loads((run / "config.json").read_text())["ppo_epochs"] == 2
     out = capsys.readouterr().out
     assert "learned episode_len=" in out and "expert episode_len=" in out
     assert (tmp_path / "curve.png").stat().st_size > 1000
@@ -155,3 +157,30 @@ def test_a_damaged_cached_dataset_is_regenerated(tmp_path, monkeypatch):
     assert any("unusable" in m for m in messages)
     assert (again == first).all()
     load_demos(path)  # the cache is whole again
+
+
+def _override_value(name):
+    default = getattr(make_config("fc-5x5", "mixture"), name)
+    if name == "frames_per_batch":
+        return 2 * 4096
+    if name == "num_envs":
+        return 32
+    if isinstance(default, float):
+        return default * 0.5 + 1e-4
+    return (default or 2) + 2
+
+
+def test_every_train_override_flag_reaches_the_config():
+    """Each ``_add_override`` flag of ``mixture train`` lands in the TrainConfig (a flag missing from the
+    forwarding list once silently trained with the default)."""
+    from mixture.cli import build_parser
+    from mixture.cli.train import OVERRIDES, config_from_args
+
+    build_parser()  # registers the flags
+    assert {"lr", "ppo_epochs", "segments_per_minibatch"} <= set(OVERRIDES)
+    for name in OVERRIDES:
+        value = _override_value(name)
+        flag = f"--{name.replace('_', '-')}"
+        args = build_parser().parse_args(["train", "--env", "fc-5x5", flag, str(value)])
+        cfg, _ = config_from_args(args)
+        assert getattr(cfg, name) == pytest.approx(value), name

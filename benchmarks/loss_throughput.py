@@ -7,7 +7,10 @@ intra-op threads. Variants:
 
 * ``full``  — attention comm + attention MIM + online BC + mixed discriminator: every term on; the
   policy batch is 512 segments x 8 steps (4096 frames) and the BC batch another 512 x 8 demo segments;
-* ``easy``  — the paper's 5x5 MixTURE (concatenation channel + MLP MIM, lambda_MIM 0.1, no BC).
+* ``easy``  — the paper's 5x5 MixTURE (concatenation channel + MLP MIM, lambda_MIM 0.1, no BC);
+* ``trainer`` — exactly what ``mixture train --env fc-5x5`` calls per minibatch: attention comm +
+  attention MIM + online BC (lambda 0.1), modules built with ``validate=False`` as the trainer builds them,
+  the discriminator left out (the trainer updates it in its own loop).
 
 Per-minibatch rows (``--minibatch 8 32``): the trainer calls the loss on minibatches of 8 (easy) or 32
 (medium / hard) segments x 8 steps (plus as many demo segments in ``full``), so the fixed cost per call
@@ -46,6 +49,10 @@ from mixture.objectives import MixTURELoss  # noqa: E402
 VARIANTS = {
     "full": dict(comm="attention", mim="attention", bc_coef=10**-0.5, mim_coef=0.01),
     "easy": dict(comm="concat", mim="mlp", bc_coef=0.0, mim_coef=0.1),
+    # exactly what ``mixture train --env fc-5x5`` runs per minibatch: no per-call input scans, the
+    # discriminator trained in its own loop (not inside this loss)
+    "trainer": dict(comm="attention", mim="attention", bc_coef=0.1, mim_coef=0.1, discriminator_coef=0.0,
+                    validate=False),
 }
 
 
@@ -75,13 +82,15 @@ def segments(
 def build(preset: str, width: int, variant: str):
     spec = AgentGroups.from_config(resolve(preset))
     v = VARIANTS[variant]
+    validate = v.get("validate", True)
     loss = MixTURELoss(
-        make_policy(spec, width, v["comm"]),
-        make_critic(spec, width),
-        make_discriminator(spec, "mixed", 64),
+        make_policy(spec, width, v["comm"], validate=validate),
+        make_critic(spec, width, validate=validate),
+        make_discriminator(spec, "mixed", 64, validate=validate),
         make_mim_decoder(spec, width, v["mim"]),
         bc_coef=v["bc_coef"],
         mim_coef=v["mim_coef"],
+        discriminator_coef=v.get("discriminator_coef", 1.0),
     )
     return spec, loss
 
@@ -109,7 +118,7 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--frames", type=int, default=4096)
     ap.add_argument("--configs", nargs="*", default=["fc-5x5:64", "fc-10x10:256"])
-    ap.add_argument("--variants", nargs="*", default=["full", "easy"])
+    ap.add_argument("--variants", nargs="*", default=["full", "easy", "trainer"])
     ap.add_argument("--threads", nargs="*", type=int, default=[1, 2])
     ap.add_argument("--minibatch", nargs="*", type=int, default=[8, 32], help="segments per minibatch row")
     ap.add_argument("--mb-reps", type=int, default=30)
@@ -127,7 +136,7 @@ def main() -> None:
             for seg, base_reps in batches:
                 gen = torch.Generator().manual_seed(0)
                 td = segments(spec, seg, T, width, gen, True)
-                need_expert = loss.bc_coef > 0 or loss.disc
+                need_expert = loss.bc_coef > 0 or (loss.disc is not None and loss.discriminator_coef > 0)
                 expert = segments(spec, seg, T, width, gen, False) if need_expert else None
                 for threads in args.threads:
                     torch.set_num_threads(threads)

@@ -151,9 +151,13 @@ def main() -> None:
     full_floor_ms = flops / (best[1] * 1e9) * 1e3
     mb_flops = flop_per_frame * args.minibatch * T
     mb_floor_ms = max(mb_flops / (best[1] * 1e9) * 1e3, kernels * op_us / 1e3)
-    # Training: 3 PPO epochs over every frame; paper profile = minibatch-bound, fast = arithmetic-bound.
+    # Training: every frame goes through the update once per PPO epoch (3 in the paper, FAST_PROFILE's in
+    # --fast); the paper profile is minibatch-bound, the fast profile arithmetic-bound.
+    from mixture.cli.train import FAST_PROFILE
+
+    fast_epochs = FAST_PROFILE.get("ppo_epochs", 3)
     paper_ceiling = args.minibatch * T / (3 * mb_floor_ms / 1e3)
-    fast_ceiling = best[2] * 1e9 / (3 * flop_per_frame)
+    fast_ceiling = best[2] * 1e9 / (fast_epochs * flop_per_frame)
 
     mm = lambda t: ", ".join(f"{k} {v:.0f}" for k, v in peaks[t].items())  # noqa: E731
     print(f"# {args.preset} width {args.width}: MixTURELoss (attention comm, MIM, BC, mixed discriminator)")
@@ -170,12 +174,13 @@ def main() -> None:
          f"{measured_full * 1e3:.1f}", "< 60"),
         ("loss fwd+bwd, one minibatch, 1 thread (ms)", f"{mb_floor_ms:.2f}", f"{measured_mb * 1e3:.2f}", ""),
         ("paper-profile training, env-steps/s (ceiling)", f"{paper_ceiling:,.0f}", "", ">= 4,000"),
-        ("fast-profile training, 2 threads (ceiling)", f"{fast_ceiling:,.0f}", "", ">= 20,000"),
+        (f"fast-profile training, 2 threads, {fast_epochs} epoch(s) (ceiling)", f"{fast_ceiling:,.0f}", "",
+         ">= 20,000"),
     ]
-    print(f"{'quantity':<48} {'floor':>10} {'measured':>10} {'target':>10}")
+    print(f"{'quantity':<56} {'floor':>10} {'measured':>10} {'target':>10}")
     for name, floor, measured, target in rows:
-        print(f"{name:<48} {floor:>10} {measured:>10} {target:>10}")
-    print("(ceilings: the update alone, 3 PPO epochs per frame; collection and discriminator come on top)")
+        print(f"{name:<56} {floor:>10} {measured:>10} {target:>10}")
+    print("(ceilings: the update alone; collection and the discriminator come on top)")
     print("reproduce: python benchmarks/compute_floor.py")
     record = {
         "benchmark": "compute_floor", "preset": args.preset, "width": args.width, "torch": torch.__version__,

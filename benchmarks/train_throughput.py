@@ -1,6 +1,7 @@
 """End-to-end training throughput of `mixture` on a preset, with the time breakdown.
 
-    python benchmarks/train_throughput.py [--env fc-5x5] [--iterations 5] [--fast] [--threads 1]
+    python benchmarks/train_throughput.py [--env fc-5x5] [--iterations 5] [--fast] [--threads T]
+                                          [--ppo-epochs E]
 
 Runs the real trainer (paper hyper-parameters, or the ``--fast`` profile of ``mixture train --fast``) for a
 few iterations after one warm-up iteration and reports env-steps/s over the training iterations (collect +
@@ -24,27 +25,32 @@ def main() -> None:
     p.add_argument("--env", default="fc-5x5")
     p.add_argument("--algo", default="mixture")
     p.add_argument("--iterations", type=int, default=5)
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: 1, 2 with --fast)")
     p.add_argument("--fast", action="store_true")
     p.add_argument("--width", type=int, default=None)
+    p.add_argument("--ppo-epochs", type=int, default=None, help="override the profile's PPO epochs")
     args = p.parse_args()
 
-    from mixture.cli.train import FAST_LR_FACTOR, FAST_MINIBATCH_FACTOR, FAST_PROFILE
-    from mixture.training.config import make_config
+    import dataclasses
+
+    from mixture.cli import build_parser
+    from mixture.cli.train import config_from_args
     from mixture.training.trainer import Trainer
 
-    over = {"threads": args.threads, "iterations": args.iterations + 1, "eval_every": 10**6,
-            "eval_episodes": 8, "checkpoint_every": 10**6}
+    # The same configuration ``mixture train`` builds (``--fast`` included), evaluation and checkpoints off.
+    argv = ["train", "--env", args.env, "--algo", args.algo, "--iterations", str(args.iterations + 1),
+            "--eval-every", str(10**6), "--eval-episodes", "8"]
+    if args.threads is not None:
+        argv += ["--threads", str(args.threads)]
     if args.width:
-        over["width"] = args.width
+        argv += ["--width", str(args.width)]
+    if args.ppo_epochs:
+        argv += ["--ppo-epochs", str(args.ppo_epochs)]
     if args.fast:
-        over.update(FAST_PROFILE)
-        over["threads"] = args.threads if args.threads != 1 else FAST_PROFILE["threads"]
-        base = make_config(args.env, args.algo)
-        over["segments_per_minibatch"] = FAST_MINIBATCH_FACTOR * base.segments_per_minibatch
-        over["lr"] = FAST_LR_FACTOR * base.lr
-    cfg = make_config(args.env, args.algo, **over)
-    torch.set_num_threads(over["threads"])
+        argv.append("--fast")
+    cfg, _ = config_from_args(build_parser().parse_args(argv))
+    cfg = dataclasses.replace(cfg, checkpoint_every=10**6)
+    torch.set_num_threads(cfg.threads)
     with tempfile.TemporaryDirectory() as tmp:
         tr = Trainer(cfg, tmp)
         tr.train_iteration()  # warm-up
@@ -59,7 +65,8 @@ def main() -> None:
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"# {args.algo} on {args.env}: {frames} frames in {wall:.2f} s, threads={cfg.threads}, "
           f"width={cfg.width}, envs={cfg.num_envs}, frames/iter={cfg.frames_per_batch}, "
-          f"segments/minibatch={cfg.segments_per_minibatch}{' (fast profile)' if args.fast else ''}")
+          f"segments/minibatch={cfg.segments_per_minibatch}, PPO epochs={cfg.ppo_epochs}"
+          f"{' (fast profile)' if args.fast else ''}")
     print(f"{'env-steps/s':>12} {'collect s':>10} {'discr. s':>9} {'PPO+BC+MIM s':>13} {'peak RSS MiB':>13}")
     print(f"{frames / wall:>12,.0f} {t['collect']:>10.2f} {t['discriminator']:>9.2f} {t['policy']:>13.2f} "
           f"{rss:>13.0f}")
@@ -67,7 +74,7 @@ def main() -> None:
     print(json.dumps({"benchmark": "train_throughput", "env": args.env, "algo": args.algo, "fast": args.fast,
                       "threads": cfg.threads, "frames": frames, "seconds": wall,
                       "env_steps_per_s": frames / wall, "breakdown_s": t, "peak_rss_mib": rss,
-                      "width": cfg.width}))
+                      "width": cfg.width, "ppo_epochs": cfg.ppo_epochs}))
 
 
 if __name__ == "__main__":

@@ -38,6 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_override(p, "iterations", int, "PPO iterations (BC epochs for bc-dc)")
     _add_override(p, "lr", float, "policy / critic learning rate")
     _add_override(p, "discriminator_lr", float, "discriminator learning rate (default 1e-3)")
+    _add_override(p, "discriminator_batch", int, "policy (and as many expert) transitions per discriminator "
+                  "step (128)")
     _add_override(p, "width", int, "hidden width (64 easy, 256 otherwise)")
     _add_override(p, "num_envs", int, "parallel envs of the collector (default 64)")
     _add_override(p, "frames_per_batch", int, "frames per iteration (default 4096)")
@@ -49,7 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_override(p, "demo_timesteps", int, "expert timesteps to generate when no --demos (10000)")
     p.add_argument("--greedy-eval", action="store_true", help="evaluate with argmax actions")
     p.add_argument("--fast", action="store_true", help="the fast profile: 256 envs, 16384 frames per "
-                   "iteration, 16x larger minibatches, 3x learning rate, 2 threads (see docs/training.md)")
+                   "iteration, 16x larger minibatches, 3x learning rate, 1 PPO epoch, 2 threads (see "
+                   "docs/training.md); explicit flags win")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--plot", default=None, help="also write the training curve to this PNG")
     p.set_defaults(func=cmd_train)
@@ -68,9 +71,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     pl.set_defaults(func=cmd_plot)
 
 
-#: ``--fast``: more envs, 4x larger iterations, 16x larger minibatches, 2 threads (large matmuls gain from the
-#: second core; the paper's tiny minibatches do not). Measured in docs/training.md.
-FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384, "threads": 2}
+#: ``--fast``: more envs, 4x larger iterations, 16x larger minibatches, one PPO epoch instead of three,
+#: 2 threads (large matmuls gain from the second core; the paper's tiny minibatches do not). Measured in
+#: docs/training.md: the paper profile's final episode length on the 5x5 presets, several times faster.
+FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384, "ppo_epochs": 1, "threads": 2}
 FAST_MINIBATCH_FACTOR = 16
 #: ... and a 3x learning rate (16x fewer gradient steps per frame; 3x measured best of {1x, 3x}).
 FAST_LR_FACTOR = 3.0

@@ -184,3 +184,18 @@ def test_every_train_override_flag_reaches_the_config():
         args = build_parser().parse_args(["train", "--env", "fc-5x5", flag, str(value)])
         cfg, _ = config_from_args(args)
         assert getattr(cfg, name) == pytest.approx(value), name
+
+
+def test_fast_profile_config_and_explicit_flags_win():
+    from mixture.cli import build_parser
+    from mixture.cli.train import FAST_LR_FACTOR, FAST_MINIBATCH_FACTOR, FAST_PROFILE, config_from_args
+
+    base = make_config("fc-5x5", "mixture")
+    cfg, _ = config_from_args(build_parser().parse_args(["train", "--env", "fc-5x5", "--fast"]))
+    for name, value in FAST_PROFILE.items():
+        assert getattr(cfg, name) == value, name
+    assert cfg.segments_per_minibatch == FAST_MINIBATCH_FACTOR * base.segments_per_minibatch
+    assert cfg.lr == pytest.approx(FAST_LR_FACTOR * base.lr)
+    argv = ["train", "--env", "fc-5x5", "--fast", "--ppo-epochs", "3", "--lr", "0.002", "--threads", "1"]
+    cfg, _ = config_from_args(build_parser().parse_args(argv))
+    assert (cfg.ppo_epochs, cfg.lr, cfg.threads) == (3, 0.002, 1)

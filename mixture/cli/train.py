@@ -95,6 +95,8 @@ def config_from_args(args):
             overrides["segments_per_minibatch"] = FAST_MINIBATCH_FACTOR * base.segments_per_minibatch
         if overrides["lr"] is None:
             overrides["lr"] = FAST_LR_FACTOR * base.lr
+        if overrides["frames"] is None and overrides["iterations"] is None:
+            overrides["frames"] = base.iterations * base.frames_per_batch  # the paper's frame budget
     out = Path(args.out or f"runs/{args.algo}_{args.env}_s{args.seed}")
     overrides["out"] = str(out)
     return make_config(args.env, args.algo, seed=args.seed, **overrides), out

@@ -196,6 +196,7 @@ def test_fast_profile_config_and_explicit_flags_win():
         assert getattr(cfg, name) == value, name
     assert cfg.segments_per_minibatch == FAST_MINIBATCH_FACTOR * base.segments_per_minibatch
     assert cfg.lr == pytest.approx(FAST_LR_FACTOR * base.lr)
+    assert cfg.frames == base.iterations * base.frames_per_batch  # the paper's frame budget, bigger batches
     argv = ["train", "--env", "fc-5x5", "--fast", "--ppo-epochs", "3", "--lr", "0.002", "--threads", "1"]
     cfg, _ = config_from_args(build_parser().parse_args(argv))
     assert (cfg.ppo_epochs, cfg.lr, cfg.threads) == (3, 0.002, 1)

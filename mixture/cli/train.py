@@ -6,14 +6,26 @@ import argparse
 import json
 from pathlib import Path
 
-#: Config fields set by ``_add_override`` flags (``cmd_train`` forwards every one of them).
-OVERRIDES: list[str] = []
-
-
-def _add_override(p, name, type_, help_):
-    if name not in OVERRIDES:
-        OVERRIDES.append(name)
-    p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=type_, default=None, help=help_)
+#: ``TrainConfig`` fields with a ``--flag-name`` of their own (default ``None``: the config's default);
+#: ``register`` adds every one and ``config_from_args`` forwards every one.
+OVERRIDE_FLAGS: tuple[tuple[str, type, str], ...] = (
+    ("mim_coef", float, "lambda_MIM (0 removes the MIM term)"),
+    ("bc_coef", float, "lambda_BC"),
+    ("iterations", int, "PPO iterations (BC epochs for bc-dc)"),
+    ("lr", float, "policy / critic learning rate"),
+    ("discriminator_lr", float, "discriminator learning rate (default 1e-3)"),
+    ("discriminator_batch", int, "policy (and as many expert) transitions per discriminator step (128)"),
+    ("width", int, "hidden width (64 easy, 256 otherwise)"),
+    ("num_envs", int, "parallel envs of the collector (default 64)"),
+    ("frames_per_batch", int, "frames per iteration (default 4096)"),
+    ("segments_per_minibatch", int, "8-step segments per minibatch (8 easy, 32 otherwise)"),
+    ("ppo_epochs", int, "PPO epochs over each iteration's segments (3)"),
+    ("eval_every", int, "iterations between evaluations (10)"),
+    ("eval_episodes", int, "episodes per evaluation (100)"),
+    ("threads", int, "torch threads (1: tiny tensors are fastest on one thread)"),
+    ("demo_timesteps", int, "expert timesteps to generate when no --demos (10000)"),
+)
+OVERRIDES: tuple[str, ...] = tuple(name for name, _, _ in OVERRIDE_FLAGS)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,22 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--discriminator", choices=["mixed", "decentralized", "centralized"], default=None)
     p.add_argument("--comm", choices=["attention", "concat", "none"], default=None)
     p.add_argument("--bc", choices=["online", "offline", "none"], default=None)
-    _add_override(p, "mim_coef", float, "lambda_MIM (0 removes the MIM term)")
-    _add_override(p, "bc_coef", float, "lambda_BC")
-    _add_override(p, "iterations", int, "PPO iterations (BC epochs for bc-dc)")
-    _add_override(p, "lr", float, "policy / critic learning rate")
-    _add_override(p, "discriminator_lr", float, "discriminator learning rate (default 1e-3)")
-    _add_override(p, "discriminator_batch", int, "policy (and as many expert) transitions per discriminator "
-                  "step (128)")
-    _add_override(p, "width", int, "hidden width (64 easy, 256 otherwise)")
-    _add_override(p, "num_envs", int, "parallel envs of the collector (default 64)")
-    _add_override(p, "frames_per_batch", int, "frames per iteration (default 4096)")
-    _add_override(p, "segments_per_minibatch", int, "8-step segments per minibatch (8 easy, 32 otherwise)")
-    _add_override(p, "ppo_epochs", int, "PPO epochs over each iteration's segments (3)")
-    _add_override(p, "eval_every", int, "iterations between evaluations (10)")
-    _add_override(p, "eval_episodes", int, "episodes per evaluation (100)")
-    _add_override(p, "threads", int, "torch threads (1: tiny tensors are fastest on one thread)")
-    _add_override(p, "demo_timesteps", int, "expert timesteps to generate when no --demos (10000)")
+    for name, type_, help_ in OVERRIDE_FLAGS:
+        p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=type_, default=None, help=help_)
     p.add_argument("--greedy-eval", action="store_true", help="evaluate with argmax actions")
     p.add_argument("--fast", action="store_true", help="the fast profile: 256 envs, 16384 frames per "
                    "iteration, 16x larger minibatches, 3x learning rate, 1 PPO epoch, 2 threads (see "
@@ -76,7 +74,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 #: docs/training.md: the paper profile's final episode length on the 5x5 presets, several times faster.
 FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384, "ppo_epochs": 1, "threads": 2}
 FAST_MINIBATCH_FACTOR = 16
-#: ... and a 3x learning rate (16x fewer gradient steps per frame; 3x measured best of {1x, 3x}).
+#: ... and a 3x learning rate (16x fewer gradient steps per frame; best of {1x, 3x}, measured with 3 epochs).
 FAST_LR_FACTOR = 3.0
 
 

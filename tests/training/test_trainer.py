@@ -171,12 +171,11 @@ def _override_value(name):
 
 
 def test_every_train_override_flag_reaches_the_config():
-    """Each ``_add_override`` flag of ``mixture train`` lands in the TrainConfig (a flag missing from the
-    forwarding list once silently trained with the default)."""
+    """Each override flag of ``mixture train`` lands in the TrainConfig (a flag missing from the forwarding
+    list once silently trained with the default)."""
     from mixture.cli import build_parser
     from mixture.cli.train import OVERRIDES, config_from_args
 
-    build_parser()  # registers the flags
     assert {"lr", "ppo_epochs", "segments_per_minibatch"} <= set(OVERRIDES)
     for name in OVERRIDES:
         value = _override_value(name)

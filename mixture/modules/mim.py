@@ -86,6 +86,14 @@ class AttentionMimDecoder(_MimBase):
         self.gather = nn.ModuleDict(
             {g: ClassGather(spec.teams, g, include_self=False, shuffle=False) for g in spec.groups}
         )
+        # ``[n_g, N]``: True at receiver i's own token among all N stacked tokens (masked out of its keys)
+        N, offset = spec.n_agents, 0
+        for g in spec.groups:
+            n = spec.teams[g]
+            mask = torch.zeros(n, N, dtype=torch.bool)
+            mask[torch.arange(n), offset + torch.arange(n)] = True
+            self.register_buffer(f"_self_mask_{g}", mask, persistent=False)
+            offset += n
 
     def _tokens(self, td: TensorDictBase):
         logits = {g: self._logits(td, g) for g in self.spec.groups}
@@ -112,7 +120,6 @@ class AttentionMimDecoder(_MimBase):
         lead, N = t_all.shape[:-2], t_all.shape[-2]
         t_all = t_all.reshape(-1, N, H)  # [R, N, H]
         R = t_all.shape[0]
-        offset = 0
         for g in self.spec.groups:
             n = self.spec.teams[g]
             mha = self.attention[g]
@@ -126,14 +133,11 @@ class AttentionMimDecoder(_MimBase):
             scale = d**-0.5
             s_own = (qq * qk).sum(-1, keepdim=True) * scale  # [R, h, n, 1]
             s_all = torch.matmul(qq, k.transpose(-1, -2)) * scale  # [R, h, n, N]
-            self_mask = torch.zeros(n, N, dtype=torch.bool, device=q.device)
-            self_mask[torch.arange(n), offset + torch.arange(n)] = True
-            s_all = s_all.masked_fill(self_mask, float("-inf"))
+            s_all = s_all.masked_fill(getattr(self, f"_self_mask_{g}"), float("-inf"))
             att = torch.cat([s_own, s_all], -1).softmax(-1)
             o = att[..., :1] * qv + torch.matmul(att[..., 1:], v)  # [R, h, n, d]
             o = mha.out_proj(o.transpose(1, 2).reshape(R, n, H))
             td.set((g, "mim_prediction"), self.out(torch.relu(o)).reshape(*lead, n, H))
-            offset += n
         return td
 
     def forward_reference(self, td: TensorDictBase) -> TensorDictBase:

@@ -38,7 +38,11 @@ def measure(preset: str, num_envs: int, repeats: int) -> dict:
                 td.set((g, "action"), pools[g][i % n_pool])
             _, td = env.step_and_maybe_reset(td)
 
-    run(5)
+    # Warm up for ~0.3 s (the first steps of a process pay for lazy initialisation and a cold allocator:
+    # without this the first preset measured at B=1 read up to 1.5x slow), then size the runs.
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 0.3:
+        run(5)
     t0 = time.perf_counter()
     run(10)
     per = (time.perf_counter() - t0) / 10

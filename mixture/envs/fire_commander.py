@@ -46,8 +46,10 @@ class FireCommanderEnv(GridEnv):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         B, F, N, dev = self.num_envs, self.config.n_targets, self.N, self.device
-        self.fx = torch.zeros(B, F, device=dev)
-        self.fy = torch.zeros(B, F, device=dev)
+        # Front positions: ``fx`` / ``fy`` ``[B, F]`` are views of one ``[B, 2, F]`` tensor so that the
+        # spread moves both coordinates with one op each.
+        self._fxy = torch.zeros(B, 2, F, device=dev)
+        self.fx, self.fy = self._fxy[:, 0], self._fxy[:, 1]
         self.alive = torch.zeros(B, F, dtype=torch.bool, device=dev)
         self.spread_rate = torch.zeros(B, N * N, device=dev)
         self.wind_speed = torch.zeros(B, N, device=dev)
@@ -128,32 +130,55 @@ class FireCommanderEnv(GridEnv):
         rewards[rows, ps:pe] += SOURCE_BONUS  # a front was deleted in each of these envs
 
     def _propagate(self, idx: torch.Tensor | None) -> None:
-        """Move every live front of envs ``idx`` (all when ``None``) one step and ignite its cell."""
-        N = self.N
-        sel = slice(None) if idx is None else idx
-        fx, fy, alive = self.fx[sel], self.fy[sel], self.alive[sel]
-        F = fx.shape[1]
-        rate = self.spread_rate[sel].gather(1, torch.round(fy).long() * N + torch.round(fx).long())
-        k = self.rng.randint(idx, 2 * F, N)
-        speed = self.wind_speed[sel].gather(1, k[:, :F])
-        theta = self.wind_dir[sel].gather(1, k[:, F:])
-        lb = 0.936 * torch.exp(0.2566 * speed) + 0.461 * torch.exp(-0.1548 * speed) - 0.397
-        root = torch.sqrt(torch.abs(lb * lb - 1.0))
-        hb = (lb + root) / (lb - root)
-        c = 0.5 * (rate - rate / hb)
-        fx = torch.where(alive, (fx + c * torch.sin(theta)).clamp(0, N - 1), fx)
-        fy = torch.where(alive, (fy + c * torch.cos(theta)).clamp(0, N - 1), fy)
-        self.fx[sel], self.fy[sel] = fx, fy
-        self._ignite(sel, fy.long() * N + fx.long(), alive)
+        """Move every live front of envs ``idx`` (all when ``None``) one step and ignite its cell.
 
-    def _ignite(self, sel, cells: torch.Tensor, alive: torch.Tensor) -> None:
-        """Set the cells ``[R, F]`` of the live fronts of envs ``sel`` on fire."""
-        if isinstance(sel, slice) and sel == slice(None):
+        Per front (``[R, F]``): ``rate`` of the cell it rounds to, a wind draw ``k`` (speed) and ``k'``
+        (direction), ``C = 0.5 (rate - rate / HB(speed_k))``, then ``(x, y) += C (sin θ_k', cos θ_k')``
+        clipped to the grid; ``(x, y)`` move together as the rows of ``_fxy`` ``[R, 2, F]``."""
+        N = self.N
+        sel = self._sel
+        fxy, alive = sel(self._fxy, idx), sel(self.alive, idx)
+        F = fxy.shape[2]
+        r = torch.round(fxy).long()
+        rate = sel(self.spread_rate, idx).gather(1, torch.add(r[:, 0], r[:, 1], alpha=N))
+        k = self.rng.randint(idx, 2 * F, N)
+        hb, trig = self._wind_terms()
+        c = 0.5 * (rate - rate / sel(hb, idx).gather(1, k[:, :F]))
+        sincos = sel(trig, idx).gather(2, k[:, F:].unsqueeze(1).expand(-1, 2, -1))  # [R, 2, F]
+        moved = torch.where(alive.unsqueeze(1), (fxy + c.unsqueeze(1) * sincos).clamp_(0, N - 1), fxy)
+        if idx is None:
+            self._fxy.copy_(moved)
+        else:
+            self._fxy[idx] = moved
+        cell = moved.long()
+        self._ignite(idx, torch.add(cell[:, 0], cell[:, 1], alpha=N), alive)
+
+    def _wind_terms(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-wind-draw terms of the spread: the length-to-breadth ratio ``HB(speed)`` ``[B, N]`` and
+        ``(sin, cos)`` of the direction ``[B, 2, N]``. They only change with the wind (drawn at reset), so
+        they are computed once per change of ``wind_speed`` / ``wind_dir`` (tracked by their ``_version``,
+        which every in-place write bumps) instead of for every front at every step; elementwise, so the
+        values are bit-identical."""
+        key = (self.wind_speed._version, self.wind_dir._version)
+        src = self.__dict__.get("_wind_src")
+        if src is None or src[0] is not self.wind_speed or src[1] is not self.wind_dir \
+                or self._wind_version != key:
+            speed = self.wind_speed
+            lb = 0.936 * torch.exp(0.2566 * speed) + 0.461 * torch.exp(-0.1548 * speed) - 0.397
+            root = torch.sqrt(torch.abs(lb * lb - 1.0))
+            self._wind = ((lb + root) / (lb - root),
+                          torch.stack((torch.sin(self.wind_dir), torch.cos(self.wind_dir)), dim=1))
+            self._wind_src, self._wind_version = (self.wind_speed, self.wind_dir), key
+        return self._wind
+
+    def _ignite(self, idx: torch.Tensor | None, cells: torch.Tensor, alive: torch.Tensor) -> None:
+        """Set the cells ``[R, F]`` of the live fronts of envs ``idx`` (all when ``None``) on fire."""
+        if idx is None:
             self.target.view(torch.uint8).scatter_reduce_(1, cells, alive.view(torch.uint8), "amax")
             return
-        target = self.target[sel]
+        target = self.target[idx]
         target.view(torch.uint8).scatter_reduce_(1, cells, alive.view(torch.uint8), "amax")
-        self.target[sel] = target
+        self.target[idx] = target
 
     def _success(self) -> torch.Tensor:
         return ~self.target.any(-1)

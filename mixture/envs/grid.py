@@ -26,6 +26,18 @@ from torchrl.envs import EnvBase
 from .presets import SENSING_GROUPS, EnvConfig
 from .rng import StreamRNG
 
+
+def _tensordict(source: dict, batch_size: torch.Size, device) -> TensorDict:
+    """``TensorDict(source, batch_size, device)`` without re-validating every entry: the env builds each
+    entry at its spec's shape and device (``check_env_specs`` in the tests holds it to that). Uses
+    tensordict's unchecked constructor where it has one (~10 µs less per TensorDict, three per step)."""
+    if _NEW_UNSAFE is None:
+        return TensorDict(source, batch_size=batch_size, device=device)
+    return _NEW_UNSAFE(source, batch_size=batch_size, device=device, nested=False)
+
+
+_NEW_UNSAFE = getattr(TensorDict, "_new_unsafe", None)
+
 #: Per action id: (dx, dy). 0 up, 1 right, 2 down, 3 left, 4 stay, 5 capture / extinguish.
 ACTION_DX = (0, 1, 0, -1, 0, 0)
 ACTION_DY = (-1, 0, 1, 0, 0, 0)
@@ -44,6 +56,17 @@ class GridEnv(EnvBase):
 
     #: Human-readable names of the vision channels after the group channels.
     target_name = "target"
+
+    #: Per-step scratch attributes (caches rewritten every step): set straight into ``__dict__``, past
+    #: ``EnvBase.__setattr__`` and ``nn.Module.__setattr__`` (~3 µs each, several per step at B=1).
+    _scratch_names = frozenset({"_cells_cache", "_trows_src", "_trows_version", "_pred_on_prey",
+                                "_wind_src", "_wind_version"})
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in self._scratch_names:
+            self.__dict__[name] = value
+        else:
+            super().__setattr__(name, value)
 
     def __init__(self, config: EnvConfig, num_envs: int = 1, device="cpu", seed: int | None = None):
         if not isinstance(num_envs, int) or num_envs < 1:
@@ -145,6 +168,8 @@ class GridEnv(EnvBase):
         else:
             self._sens_index = torch.tensor(sens, dtype=torch.long, device=dev)
         self._highs = [config.n_actions(g) for g in self.groups]
+        self._action_top = torch.tensor([h - 1 for h, n in zip(self._highs, self.sizes) for _ in range(n)],
+                                        dtype=torch.long, device=dev).expand(B, A)  # [B, A] highest action
         self._cells_cache: torch.Tensor | None = None
 
         # Communication: for each receiver, the senders in sorted ``other_<class>_<k>`` order.
@@ -288,17 +313,26 @@ class GridEnv(EnvBase):
             if a.dtype.is_floating_point or a.dtype == torch.bool:
                 raise ValueError(f"{(g, key)!r} has dtype {a.dtype}; expected an integer dtype (int64) "
                                  f"with values in [0, {high - 1}]")
-            lo, hi = torch.aminmax(a)
-            if lo.item() < 0 or hi.item() >= high:
-                bad = a[(a < 0) | (a >= high)][0].item()
+            parts.append(a.long())
+        actions = torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
+        # One range check for all groups: ``a | (high - 1 - a)`` is negative iff ``a < 0`` or ``a >= high``.
+        top = self._action_top if key == "action" else self.comm_size - 1
+        if torch.bitwise_or(actions, torch.sub(top, actions)).min().item() < 0:
+            self._range_error(parts, key)
+        return actions
+
+    def _range_error(self, parts: list[torch.Tensor], key: str) -> None:
+        for g, a, n_act in zip(self.groups, parts, self._highs):
+            high = n_act if key == "action" else self.comm_size
+            bad = (a < 0) | (a >= high)
+            if bad.any():
                 meaning = ""
                 if key == "action":
                     meaning = " (0 up, 1 right, 2 down, 3 left, 4 stay" + (
                         ", 5 capture/extinguish)" if high == 6 else ")")
-                raise ValueError(f"{(g, key)!r} holds {bad}, out of range; allowed values for group "
-                                 f"{g!r} are 0..{high - 1}{meaning}")
-            parts.append(a.long())
-        return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
+                raise ValueError(f"{(g, key)!r} holds {a[bad][0].item()}, out of range; allowed values for "
+                                 f"group {g!r} are 0..{high - 1}{meaning}")
+        raise AssertionError("range check failed but no group holds an out-of-range value")
 
     # ------------------------------------------------------------------ observations
     # Every observation function takes ``rows``: ``None`` for all envs, or a 1-D index of envs (a partial
@@ -306,6 +340,10 @@ class GridEnv(EnvBase):
     @staticmethod
     def _sel(t: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
         return t if rows is None else t[rows]
+
+    def _head(self, t: torch.Tensor, R: int) -> torch.Tensor:
+        """The first ``R`` rows of a per-env buffer (the buffer itself for all envs: no slice op)."""
+        return t if R == self.num_envs else t[:R]
 
     def _cells_of(self, rows: torch.Tensor | None) -> torch.Tensor:
         """Flat cells ``[R, A]`` (the step's cached cells when it has just computed them)."""
@@ -324,18 +362,19 @@ class GridEnv(EnvBase):
             return self._vision_bits(state, rows)
         R = state.shape[0]
         N, v, G = self.N, self.v, len(self.groups)
-        rows_buf = self._rows[:R]
+        head = self._head
+        rows_buf = head(self._rows, R)
         # Agent channels.
         cells = self._cells_of(rows)
-        gcell = torch.add(cells, self._group_plane[:R])
-        ids = self._agent_ids[:R]
-        winner = self._winner[:R]
+        gcell = torch.add(cells, head(self._group_plane, R))
+        ids = head(self._agent_ids, R)
+        winner = head(self._winner, R)
         winner.scatter_(1, gcell, ids)
         first = winner.gather(1, gcell) == ids
         bit = self._cell_bit.take(cells)
         bit.mul_(first)
         rows_buf[:, :G].zero_()
-        row = torch.add(self._cell_row.take(cells), self._agent_row_off[:R])
+        row = torch.add(self._cell_row.take(cells), head(self._agent_row_off, R))
         rows_buf.view(R, -1).scatter_add_(1, row, bit)
         # Target channel.
         rows_buf[:, G, v : v + N] = self._target_rows(rows)
@@ -418,7 +457,8 @@ class GridEnv(EnvBase):
         R = cells.shape[0]
         planes = torch.zeros(R, G + 1, N * N, device=self.device)  # one memset beats a strided fill
         planes[:, G].copy_(self._sel(self.target, rows).view(torch.uint8))  # uint8 -> float is fast
-        planes.view(R, -1).scatter_add_(1, torch.add(cells, self._group_plane[:R]), self._ones_agents[:R])
+        planes.view(R, -1).scatter_add_(1, torch.add(cells, self._head(self._group_plane, R)),
+                                        self._head(self._ones_agents, R))
         return planes.view(R, G + 1, N, N)
 
     def _extra_obs(self, rows: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -448,12 +488,12 @@ class GridEnv(EnvBase):
             if rewards is not None:
                 s, e = self.slices[g]
                 sub["reward"] = rewards[:, s:e].unsqueeze(-1)
-            out[g] = TensorDict(sub, batch_size=(R, n), device=dev)
+            out[g] = _tensordict(sub, torch.Size((R, n)), dev)
         out.update(done=done, terminated=terminated, truncated=truncated, state=state,
                    episode_len=self._sel(self.t, rows).unsqueeze(-1).clone(),
                    won=self._sel(self.won, rows).unsqueeze(-1).clone())
         out.update(self._extra_obs(rows))
-        return TensorDict(out, batch_size=(R,), device=dev)
+        return _tensordict(out, torch.Size((R,)), dev)
 
     # ------------------------------------------------------------------ reset / step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDict:
@@ -498,6 +538,14 @@ class GridEnv(EnvBase):
             return self._output(rewards, terminated, truncated)
         finally:
             self._cells_cache = None
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        # ``_output`` already writes every reward and done key at its spec's shape, so TorchRL's generic
+        # completion (reshape the rewards, fill in missing done keys: ~0.1 ms of Python a step, a seventh of
+        # a B=1 step) has nothing to do; ``tests/envs/test_specs.py`` checks that it would change nothing.
+        if self.run_type_checks:
+            return super()._step_proc_data(next_tensordict_out)
+        return next_tensordict_out
 
     def _apply(self, actions: torch.Tensor) -> torch.Tensor:
         """Apply ``[B, A]`` actions; return env rewards ``[B, A]``."""

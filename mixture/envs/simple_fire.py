@@ -42,7 +42,7 @@ class SimpleFireCommanderEnv(FireCommanderEnv):
         ok = due & alive & (nx >= 0) & (nx <= N - 1) & (ny >= 0) & (ny <= N - 1)
         fx, fy = torch.where(ok, nx, fx), torch.where(ok, ny, fy)
         self.fx[sel], self.fy[sel] = fx, fy
-        self._ignite(sel, fy.long() * N + fx.long(), alive)
+        self._ignite(idx, fy.long() * N + fx.long(), alive)
 
     def spread(self, idx: torch.Tensor | None = None) -> None:
         """Move the fire of envs ``idx`` (1-D int64; all when ``None``) one random-walk step now."""

@@ -50,3 +50,21 @@ def test_null_message_width():
     td = make("fc-5x5", comm_size=26, null_message=True).reset()
     assert td["action", "observation"].shape[-1] == 2 + 2 * 25
     assert torch.all(td["action", "observation"][..., :50] == 0)
+
+
+@pytest.mark.parametrize("preset", list_presets())
+@pytest.mark.parametrize("comm", [False, True])
+def test_step_output_needs_no_torchrl_completion(preset, comm):
+    """``GridEnv._step_proc_data`` skips TorchRL's generic reward reshaping and done completion: the step's
+    output must already be exactly what that completion would make of it."""
+    from torchrl.envs import EnvBase
+
+    env = make(preset, num_envs=3, seed=0, **({"comm_size": 5} if comm else {}))
+    td = env.reset()
+    td.update(env.action_spec.rand())
+    raw = env._step(td)
+    keys = {k: (v.shape, v.dtype) for k, v in raw.items(True, True)}
+    done = EnvBase._step_proc_data(env, raw.clone())
+    assert {k: (v.shape, v.dtype) for k, v in done.items(True, True)} == keys
+    assert (done == raw).all()
+    assert env.run_type_checks is False and env._step_proc_data(raw) is raw

@@ -66,7 +66,7 @@ class FireCommanderEnv(GridEnv):
 
     def _extra_obs(self, rows=None) -> dict:
         return {"num_extinguished": self._sel(self.num_extinguished, rows).unsqueeze(-1).clone(),
-                "num_burning": self._sel(self.target, rows).sum(-1, keepdim=True)}
+                "num_burning": self._burning(rows) if rows is not None else self._burning().clone()}
 
     # ------------------------------------------------------------------ reset
     def _reset_envs(self, idx: torch.Tensor) -> None:
@@ -93,7 +93,7 @@ class FireCommanderEnv(GridEnv):
 
     def _apply(self, actions: torch.Tensor) -> torch.Tensor:
         N = self.N
-        burning_before = self.target.sum(-1, keepdim=True)
+        burning_before = self._burning()
         ps, pe = self.slices["perception"]
         s, e = self.slices["action"]
         # Action agents douse the cell they stand on (action 5: they stay) or move; perception agents move.
@@ -113,7 +113,7 @@ class FireCommanderEnv(GridEnv):
             self.target.view(torch.uint8).scatter_reduce_(1, cell, (~douse).view(torch.uint8), "amin")
             killed = self.alive & was & ~self.target.gather(1, fcell)  # fronts in doused cells
             self.alive &= ~killed
-            self.num_extinguished += burning_before.squeeze(-1) - self.target.sum(-1)
+            self.num_extinguished += (burning_before - self._burning()).squeeze(-1)
             hit = killed.any(-1).nonzero().squeeze(-1)
             if hit.numel():
                 self._source_bonus(rewards, hit, cell[hit], douse[hit], fcell[hit], killed[hit], s, e, ps, pe)
@@ -180,5 +180,20 @@ class FireCommanderEnv(GridEnv):
         target.view(torch.uint8).scatter_reduce_(1, cells, alive.view(torch.uint8), "amax")
         self.target[idx] = target
 
+    def _burning(self, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Burning cells per env, ``[R, 1]`` int64 (a new tensor).
+
+        Counted as a uint8 row sum in int32 (a bool ``sum``/``any`` over ``N*N`` cells is 2-5x slower at
+        B=4096). The count of all envs is kept with ``target``'s ``_version``: the step counts once after
+        the spread for both the success test and the ``num_burning`` output."""
+        if rows is not None:
+            return self.target[rows].view(torch.uint8).sum(-1, keepdim=True, dtype=torch.int32).long()
+        cached = self.__dict__.get("_burning_cache")
+        if cached is not None and cached[0] is self.target and cached[1] == self.target._version:
+            return cached[2]
+        n = self.target.view(torch.uint8).sum(-1, keepdim=True, dtype=torch.int32).long()
+        self._burning_cache = (self.target, self.target._version, n)
+        return n
+
     def _success(self) -> torch.Tensor:
-        return ~self.target.any(-1)
+        return self._burning().squeeze(-1) == 0

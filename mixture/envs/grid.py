@@ -60,7 +60,7 @@ class GridEnv(EnvBase):
     #: Per-step scratch attributes (caches rewritten every step): set straight into ``__dict__``, past
     #: ``EnvBase.__setattr__`` and ``nn.Module.__setattr__`` (~3 µs each, several per step at B=1).
     _scratch_names = frozenset({"_cells_cache", "_trows_src", "_trows_version", "_pred_on_prey",
-                                "_wind_src", "_wind_version"})
+                                "_wind_src", "_wind_version", "_burning_cache"})
 
     def __setattr__(self, name: str, value) -> None:
         if name in self._scratch_names:
@@ -455,7 +455,8 @@ class GridEnv(EnvBase):
         N, G = self.N, len(self.groups)
         cells = self._cells_of(rows)
         R = cells.shape[0]
-        planes = torch.zeros(R, G + 1, N * N, device=self.device)  # one memset beats a strided fill
+        planes = torch.empty(R, G + 1, N * N, device=self.device)
+        planes[:, :G].zero_()  # the agent planes; the target plane is written whole below
         planes[:, G].copy_(self._sel(self.target, rows).view(torch.uint8))  # uint8 -> float is fast
         planes.view(R, -1).scatter_add_(1, torch.add(cells, self._head(self._group_plane, R)),
                                         self._head(self._ones_agents, R))

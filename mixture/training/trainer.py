@@ -285,11 +285,17 @@ class Trainer:
                 self.loss.compute_advantage(data)  # recomputed every epoch with the current critic
             segs = data.exclude("next").reshape(E, T // L, L).reshape(-1, L)
             perm = torch.randperm(segs.shape[0], generator=self.gen)
-            for k in range(segs.shape[0] // mb):
-                batch = segs[perm[k * mb : (k + 1) * mb]]
-                expert = None
-                if c.bc == "online" and self.demos is not None:
-                    expert = self.demo_segments[self.bc_sampler.next(mb)]
+            n = segs.shape[0] // mb
+            # One gather per epoch, then a slice (views) per minibatch: indexing the ~30-key segment and
+            # ~40-key demo TensorDicts per minibatch cost ~1 ms of an 8-segment step. Same samples in the
+            # same order (nothing else draws from ``self.gen`` inside the loop).
+            shuffled = segs[perm[: n * mb]]
+            experts = None
+            if c.bc == "online" and self.demos is not None:
+                experts = self.demo_segments[torch.cat([self.bc_sampler.next(mb) for _ in range(n)])]
+            for k in range(n):
+                batch = shuffled[k * mb : (k + 1) * mb]
+                expert = None if experts is None else experts[k * mb : (k + 1) * mb]
                 out = self.loss(batch, expert=expert)
                 self._check(out, "policy update")
                 total = sum(v for key, v in out.items() if key.startswith("loss_")

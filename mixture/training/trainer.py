@@ -258,12 +258,15 @@ class Trainer:
     def _update_discriminator(self, data: TensorDictBase) -> dict:
         c = self.cfg
         flat = data.select(*self._disc_keys()).reshape(-1)
-        n = flat.shape[0] // c.discriminator_batch
+        bs = c.discriminator_batch
+        n = flat.shape[0] // bs
         perm = torch.randperm(flat.shape[0], generator=self.gen)
         stats = {"loss_discriminator": 0.0, "d_expert": 0.0, "d_policy": 0.0}
+        # One gather for the whole update, then slices (as in ``_update_policy``; same samples, same order).
+        policy = flat[perm[: n * bs]]
+        expert = self.demo_flat[torch.cat([self.disc_sampler.next(bs) for _ in range(n)])] if n else None
         for k in range(n):
-            pol = flat[perm[k * c.discriminator_batch : (k + 1) * c.discriminator_batch]]
-            exp = self.demo_flat[self.disc_sampler.next(c.discriminator_batch)]
+            pol, exp = policy[k * bs : (k + 1) * bs], expert[k * bs : (k + 1) * bs]
             out = self.disc_loss(pol, exp)
             self._check(out, "discriminator")
             self.disc_optim.zero_grad(set_to_none=True)

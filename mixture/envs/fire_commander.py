@@ -23,6 +23,11 @@ SOURCE_BONUS = 10.0
 MAX_FUEL = 7.0
 
 
+def _count(target: torch.Tensor) -> torch.Tensor:
+    """``[R, N*N]`` bool -> ``[R, 1]`` int64 count of the true cells."""
+    return target.view(torch.uint8).sum(-1, keepdim=True, dtype=torch.int32).long()
+
+
 class FireCommanderEnv(GridEnv):
     """Batched FireCommander.
 
@@ -156,20 +161,15 @@ class FireCommanderEnv(GridEnv):
     def _wind_terms(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-wind-draw terms of the spread: the length-to-breadth ratio ``HB(speed)`` ``[B, N]`` and
         ``(sin, cos)`` of the direction ``[B, 2, N]``. They only change with the wind (drawn at reset), so
-        they are computed once per change of ``wind_speed`` / ``wind_dir`` (tracked by their ``_version``,
-        which every in-place write bumps) instead of for every front at every step; elementwise, so the
-        values are bit-identical."""
-        key = (self.wind_speed._version, self.wind_dir._version)
-        src = self.__dict__.get("_wind_src")
-        if src is None or src[0] is not self.wind_speed or src[1] is not self.wind_dir \
-                or self._wind_version != key:
-            speed = self.wind_speed
-            lb = 0.936 * torch.exp(0.2566 * speed) + 0.461 * torch.exp(-0.1548 * speed) - 0.397
-            root = torch.sqrt(torch.abs(lb * lb - 1.0))
-            self._wind = ((lb + root) / (lb - root),
-                          torch.stack((torch.sin(self.wind_dir), torch.cos(self.wind_dir)), dim=1))
-            self._wind_src, self._wind_version = (self.wind_speed, self.wind_dir), key
-        return self._wind
+        they are computed once per change of ``wind_speed`` / ``wind_dir`` instead of for every front at
+        every step; elementwise, so the values are bit-identical."""
+        return self._derived("_wind_cache", (self.wind_speed, self.wind_dir), self._compute_wind_terms)
+
+    def _compute_wind_terms(self) -> tuple[torch.Tensor, torch.Tensor]:
+        speed = self.wind_speed
+        lb = 0.936 * torch.exp(0.2566 * speed) + 0.461 * torch.exp(-0.1548 * speed) - 0.397
+        root = torch.sqrt(torch.abs(lb * lb - 1.0))
+        return (lb + root) / (lb - root), torch.stack((torch.sin(self.wind_dir), torch.cos(self.wind_dir)), 1)
 
     def _ignite(self, idx: torch.Tensor | None, cells: torch.Tensor, alive: torch.Tensor) -> None:
         """Set the cells ``[R, F]`` of the live fronts of envs ``idx`` (all when ``None``) on fire."""
@@ -181,19 +181,12 @@ class FireCommanderEnv(GridEnv):
         self.target[idx] = target
 
     def _burning(self, rows: torch.Tensor | None = None) -> torch.Tensor:
-        """Burning cells per env, ``[R, 1]`` int64 (a new tensor).
-
-        Counted as a uint8 row sum in int32 (a bool ``sum``/``any`` over ``N*N`` cells is 2-5x slower at
-        B=4096). The count of all envs is kept with ``target``'s ``_version``: the step counts once after
-        the spread for both the success test and the ``num_burning`` output."""
+        """Burning cells per env, ``[R, 1]`` int64, as a uint8 row sum in int32 (a bool ``sum``/``any``
+        over ``N*N`` cells is 2-5x slower at B=4096). For all envs it is kept until ``target`` changes: the
+        step counts once after the spread for both the success test and the ``num_burning`` output."""
         if rows is not None:
-            return self.target[rows].view(torch.uint8).sum(-1, keepdim=True, dtype=torch.int32).long()
-        cached = self.__dict__.get("_burning_cache")
-        if cached is not None and cached[0] is self.target and cached[1] == self.target._version:
-            return cached[2]
-        n = self.target.view(torch.uint8).sum(-1, keepdim=True, dtype=torch.int32).long()
-        self._burning_cache = (self.target, self.target._version, n)
-        return n
+            return _count(self.target[rows])
+        return self._derived("_burning_cache", (self.target,), lambda: _count(self.target))
 
     def _success(self) -> torch.Tensor:
         return self._burning().squeeze(-1) == 0

@@ -57,10 +57,9 @@ class GridEnv(EnvBase):
     #: Human-readable names of the vision channels after the group channels.
     target_name = "target"
 
-    #: Per-step scratch attributes (caches rewritten every step): set straight into ``__dict__``, past
+    #: Per-step scratch attributes (rewritten every step): set straight into ``__dict__``, past
     #: ``EnvBase.__setattr__`` and ``nn.Module.__setattr__`` (~3 µs each, several per step at B=1).
-    _scratch_names = frozenset({"_cells_cache", "_trows_src", "_trows_version", "_pred_on_prey",
-                                "_wind_src", "_wind_version", "_burning_cache"})
+    _scratch_names = frozenset({"_cells_cache", "_pred_on_prey"})
 
     def __setattr__(self, name: str, value) -> None:
         if name in self._scratch_names:
@@ -141,9 +140,6 @@ class GridEnv(EnvBase):
             # are exact below 2^24; float64 beyond).
             wdt = torch.float32 if N + v <= 24 else torch.float64
             self._row_weights = (2.0 ** (torch.arange(N, dtype=torch.float64) + v)).to(wdt).to(dev)
-            self._trows = torch.zeros(B, N, dtype=rdt, device=dev)  # cached target rows of all envs
-            self._trows_src: torch.Tensor | None = None
-            self._trows_version = -1
             # Agent rows: one agent per occupied cell (the one whose id survives a scatter) adds its bit.
             self._cell_bit = (1 << (cx + v)).to(rdt).to(dev)
             self._cell_row = (cy + v).to(dev)
@@ -388,20 +384,29 @@ class GridEnv(EnvBase):
         codes &= self._row_mask
         return torch.nn.functional.embedding(codes, self._code_lut).view(R, As, -1)
 
+    def _derived(self, name: str, sources: tuple[torch.Tensor, ...], compute):
+        """``compute()``, cached under ``name`` until one of ``sources`` is replaced or written to in place
+        (every in-place write bumps a tensor's ``_version``, so direct writes, as the tests make, are seen).
+        The cached value is shared: callers must not write to it."""
+        versions = tuple(t._version for t in sources)
+        hit = self.__dict__.get(name)
+        if hit is not None and hit[1] == versions and all(a is b for a, b in zip(hit[0], sources)):
+            return hit[2]
+        value = compute()
+        self.__dict__[name] = (sources, versions, value)
+        return value
+
     def _target_rows(self, rows: torch.Tensor | None) -> torch.Tensor:
-        """Row masks of the target cells (bit ``X + v`` of row ``Y``), ``[R, N]``; cached for all envs
-        until ``target`` is written to (its ``_version`` moves)."""
-        N = self.N
-        if rows is None and self._trows_src is self.target and self._trows_version == self.target._version:
-            return self._trows
-        t = self._sel(self.target, rows)
-        w = self._row_weights
-        bits = torch.mv(t.view(torch.uint8).view(-1, N).to(w.dtype), w).view(-1, N)
+        """Row masks of the target cells (bit ``X + v`` of row ``Y``), ``[R, N]``; kept for all envs until
+        ``target`` changes."""
         if rows is not None:
-            return bits.to(self._row_dtype)
-        self._trows.copy_(bits)
-        self._trows_src, self._trows_version = self.target, self.target._version
-        return self._trows
+            return self._row_masks(self.target[rows])
+        return self._derived("_target_rows_cache", (self.target,), lambda: self._row_masks(self.target))
+
+    def _row_masks(self, target: torch.Tensor) -> torch.Tensor:
+        w = self._row_weights
+        return torch.mv(target.view(torch.uint8).view(-1, self.N).to(w.dtype), w).view(-1, self.N).to(
+            self._row_dtype)
 
     def _vision_bits(self, state: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
         """:meth:`_vision` for wide FOVs: a bit-packed uint8 padded grid, one gather, shift-and-mask."""

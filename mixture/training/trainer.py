@@ -68,6 +68,10 @@ class IndexSampler:
         self.pos += k
         return out
 
+    def next_many(self, k: int, n: int) -> torch.Tensor:
+        """``n`` successive :meth:`next` draws of ``k`` concatenated, ``[n * k]`` (one gather per update)."""
+        return torch.cat([self.next(k) for _ in range(n)]) if n else torch.zeros(0, dtype=torch.long)
+
     def state_dict(self) -> dict:
         return {"perm": self.perm.clone(), "pos": self.pos}
 
@@ -264,7 +268,7 @@ class Trainer:
         stats = {"loss_discriminator": 0.0, "d_expert": 0.0, "d_policy": 0.0}
         # One gather for the whole update, then slices (as in ``_update_policy``; same samples, same order).
         policy = flat[perm[: n * bs]]
-        expert = self.demo_flat[torch.cat([self.disc_sampler.next(bs) for _ in range(n)])] if n else None
+        expert = self.demo_flat[self.disc_sampler.next_many(bs, n)]
         for k in range(n):
             pol, exp = policy[k * bs : (k + 1) * bs], expert[k * bs : (k + 1) * bs]
             out = self.disc_loss(pol, exp)
@@ -295,7 +299,7 @@ class Trainer:
             shuffled = segs[perm[: n * mb]]
             experts = None
             if c.bc == "online" and self.demos is not None:
-                experts = self.demo_segments[torch.cat([self.bc_sampler.next(mb) for _ in range(n)])]
+                experts = self.demo_segments[self.bc_sampler.next_many(mb, n)]
             for k in range(n):
                 batch = shuffled[k * mb : (k + 1) * mb]
                 expert = None if experts is None else experts[k * mb : (k + 1) * mb]

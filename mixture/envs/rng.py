@@ -36,6 +36,11 @@ AHEAD_CALLS = 64
 AHEAD_ELEMENTS = 8192
 
 
+def _to_uniform(bits: torch.Tensor) -> torch.Tensor:
+    """int64 hashes -> float64 uniforms in ``[0, 1)`` (their top 53 bits)."""
+    return _shr(bits, 11).to(torch.float64) * (1.0 / (1 << 53))
+
+
 def _to_randint(u: torch.Tensor, high: int) -> torch.Tensor:
     """float64 uniforms in ``[0, 1)`` -> int64 in ``[0, high)``."""
     return (u * high).long().clamp_(max=high - 1)
@@ -100,8 +105,7 @@ class StreamRNG:
 
     def uniform(self, idx: torch.Tensor | None, k: int, dtype=torch.float32) -> torch.Tensor:
         """Uniform floats in ``[0, 1)``, shape ``[len(idx), k]``."""
-        bits = _shr(self._bits(idx, k), 11)  # 53 random bits
-        return (bits.to(torch.float64) * (1.0 / (1 << 53))).to(dtype)
+        return _to_uniform(self._bits(idx, k)).to(dtype)
 
     def randint(self, idx: torch.Tensor | None, k: int, high: int) -> torch.Tensor:
         """Integers uniform in ``[0, high)``, shape ``[len(idx), k]`` (int64).
@@ -122,8 +126,8 @@ class StreamRNG:
         c = self._ahead
         if (c is None or c["key"] != (k, high) or c["pos"] == c["n"]
                 or c["versions"] != (self.seeds._version, self.counters._version)):
-            u = _shr(self._bits_ahead(k, n), 11).to(torch.float64) * (1.0 / (1 << 53))
-            c = self._ahead = {"key": (k, high), "values": _to_randint(u, high), "pos": 0, "n": n}
+            values = _to_randint(_to_uniform(self._bits_ahead(k, n)), high)
+            c = self._ahead = {"key": (k, high), "values": values, "pos": 0, "n": n}
         self.counters += 1
         out = c["values"][:, c["pos"]]
         c["pos"] += 1

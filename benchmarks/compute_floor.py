@@ -151,11 +151,12 @@ def main() -> None:
     full_floor_ms = flops / (best[1] * 1e9) * 1e3
     mb_flops = flop_per_frame * args.minibatch * T
     mb_floor_ms = max(mb_flops / (best[1] * 1e9) * 1e3, kernels * op_us / 1e3)
-    # Training: every frame goes through the update once per PPO epoch (3 in the paper, FAST_PROFILE's in
-    # --fast); the paper profile is minibatch-bound, the fast profile arithmetic-bound.
-    from mixture.cli.train import FAST_PROFILE
+    # Training: every frame goes through the update once per PPO epoch (3 in the paper, FAST_PPO_EPOCHS' of
+    # the preset's difficulty in --fast); the paper profile is minibatch-bound, the fast one arithmetic-bound.
+    from mixture.cli.train import FAST_PPO_EPOCHS
+    from mixture.training.config import difficulty_of
 
-    fast_epochs = FAST_PROFILE.get("ppo_epochs", 3)
+    fast_epochs = FAST_PPO_EPOCHS[difficulty_of(args.preset)]
     paper_ceiling = args.minibatch * T / (3 * mb_floor_ms / 1e3)
     fast_ceiling = best[2] * 1e9 / (fast_epochs * flop_per_frame)
 

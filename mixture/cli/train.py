@@ -49,8 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=type_, default=None, help=help_)
     p.add_argument("--greedy-eval", action="store_true", help="evaluate with argmax actions")
     p.add_argument("--fast", action="store_true", help="the fast profile: 256 envs, 16384 frames per "
-                   "iteration, 16x larger minibatches, 3x learning rate, 1 PPO epoch, 2 threads (see "
-                   "docs/training.md); explicit flags win")
+                   "iteration, 128-segment minibatches (16x the paper's on 5x5, 4x elsewhere), 3x learning "
+                   "rate, 2 threads, 1 PPO epoch on 5x5 (3 elsewhere); see docs/training.md; explicit flags "
+                   "win")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--plot", default=None, help="also write the training curve to this PNG")
     p.set_defaults(func=cmd_train)
@@ -69,12 +70,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     pl.set_defaults(func=cmd_plot)
 
 
-#: ``--fast``: more envs, 4x larger iterations, 16x larger minibatches, one PPO epoch instead of three,
-#: 2 threads (large matmuls gain from the second core; the paper's tiny minibatches do not). Measured in
-#: docs/training.md: the paper profile's final episode length on the 5x5 presets, several times faster.
-FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384, "ppo_epochs": 1, "threads": 2}
-FAST_MINIBATCH_FACTOR = 16
-#: ... and a 3x learning rate (16x fewer gradient steps per frame; best of {1x, 3x}, measured with 3 epochs).
+#: ``--fast``: more envs, 4x larger iterations, larger minibatches, 2 threads (large matmuls gain from the
+#: second core; the paper's tiny minibatches do not), and on the 5x5 presets one PPO epoch instead of three.
+#: Measured in docs/training.md: the paper profile's final episode length on the 5x5 presets and on fc-10x10.
+FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384, "threads": 2}
+#: ``--fast`` PPO epochs per difficulty: one epoch reaches the paper profile's result on the 5x5 presets and
+#: on fc-10x10 but not on pp-10x10 (18.5 vs ~13; three epochs follow the paper's curve much more closely).
+FAST_PPO_EPOCHS = {"easy": 1, "medium": 3, "hard": 3, "human": 3}
+#: ``--fast`` minibatches as a multiple of the paper's (8 segments easy, 32 otherwise): 128 segments on every
+#: preset. 16x everywhere (512 segments at width 256: 4 gradient steps an iteration) learned too little on
+#: fc-10x10 (62.5 vs the paper profile's 43.4 after the medium budget, 43.2 with 4x) and took 5.4 GiB on
+#: fc-20x20 (3.1 GiB with 4x).
+FAST_MINIBATCH_FACTOR = {"easy": 16, "medium": 4, "hard": 4, "human": 4}
+#: ... and a 3x learning rate (fewer gradient steps per frame; best of {1x, 3x} on fc-5x5, with 3 epochs).
 FAST_LR_FACTOR = 3.0
 
 
@@ -86,11 +94,13 @@ def config_from_args(args):
         "frames", "discriminator", "comm", "bc", "demos", "logger", *OVERRIDES)}
     overrides["greedy_eval"] = args.greedy_eval
     if args.fast:
-        for k, v in FAST_PROFILE.items():
-            overrides[k] = overrides[k] or v
         base = make_config(args.env, args.algo)
+        profile = {**FAST_PROFILE, "ppo_epochs": FAST_PPO_EPOCHS[base.difficulty]}
+        for k, v in profile.items():
+            overrides[k] = overrides[k] or v
         if overrides["segments_per_minibatch"] is None:
-            overrides["segments_per_minibatch"] = FAST_MINIBATCH_FACTOR * base.segments_per_minibatch
+            factor = FAST_MINIBATCH_FACTOR[base.difficulty]
+            overrides["segments_per_minibatch"] = factor * base.segments_per_minibatch
         if overrides["lr"] is None:
             overrides["lr"] = FAST_LR_FACTOR * base.lr
         if overrides["frames"] is None and overrides["iterations"] is None:

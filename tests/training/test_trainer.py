@@ -8,7 +8,7 @@ from trainopts import TINY
 
 from mixture.algorithms import list_algorithms
 from mixture.cli import main
-from mixture.training.config import make_config
+from mixture.training.config import DIFFICULTIES, make_config
 from mixture.training.metrics import read_metrics
 from mixture.training.trainer import NonFiniteLossError, Trainer
 
@@ -187,15 +187,29 @@ def test_every_train_override_flag_reaches_the_config():
 
 def test_fast_profile_config_and_explicit_flags_win():
     from mixture.cli import build_parser
-    from mixture.cli.train import FAST_LR_FACTOR, FAST_MINIBATCH_FACTOR, FAST_PROFILE, config_from_args
+    from mixture.cli.train import (
+        FAST_LR_FACTOR,
+        FAST_MINIBATCH_FACTOR,
+        FAST_PPO_EPOCHS,
+        FAST_PROFILE,
+        config_from_args,
+    )
 
     base = make_config("fc-5x5", "mixture")
     cfg, _ = config_from_args(build_parser().parse_args(["train", "--env", "fc-5x5", "--fast"]))
     for name, value in FAST_PROFILE.items():
         assert getattr(cfg, name) == value, name
-    assert cfg.segments_per_minibatch == FAST_MINIBATCH_FACTOR * base.segments_per_minibatch
+    assert cfg.ppo_epochs == FAST_PPO_EPOCHS["easy"]
+    assert cfg.segments_per_minibatch == FAST_MINIBATCH_FACTOR["easy"] * base.segments_per_minibatch
     assert cfg.lr == pytest.approx(FAST_LR_FACTOR * base.lr)
     assert cfg.frames == base.iterations * base.frames_per_batch  # the paper's frame budget, bigger batches
+    for env in ("fc-10x10", "pp-20x20", "fc-human-easy"):  # medium, hard, human: their difficulty's factor
+        other = make_config(env, "mixture")
+        cfg, _ = config_from_args(build_parser().parse_args(["train", "--env", env, "--fast"]))
+        factor = FAST_MINIBATCH_FACTOR[other.difficulty]
+        assert cfg.segments_per_minibatch == factor * other.segments_per_minibatch, env
+        assert cfg.ppo_epochs == FAST_PPO_EPOCHS[other.difficulty], env
+    assert set(FAST_MINIBATCH_FACTOR) == set(FAST_PPO_EPOCHS) == set(DIFFICULTIES)
     argv = ["train", "--env", "fc-5x5", "--fast", "--ppo-epochs", "3", "--lr", "0.002", "--threads", "1"]
     cfg, _ = config_from_args(build_parser().parse_args(argv))
     assert (cfg.ppo_epochs, cfg.lr, cfg.threads) == (3, 0.002, 1)

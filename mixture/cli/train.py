@@ -75,7 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 #: Measured in docs/training.md: the paper profile's final episode length on the 5x5 presets and on fc-10x10.
 FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384, "threads": 2}
 #: ``--fast`` PPO epochs per difficulty: one epoch reaches the paper profile's result on the 5x5 presets and
-#: on fc-10x10 but not on pp-10x10 (19.8 vs 13.2; three epochs follow the paper's curve much more closely).
+#: on fc-10x10 but not on pp-10x10 (19.8 vs 13.2; three epochs: 13.7).
 FAST_PPO_EPOCHS = {"easy": 1, "medium": 3, "hard": 3, "human": 3}
 #: ``--fast`` minibatches as a multiple of the paper's (8 segments easy, 32 otherwise): 128 segments on every
 #: preset. 16x everywhere (512 segments at width 256: 4 gradient steps an iteration) learned too little on

@@ -1,7 +1,7 @@
 """End-to-end training throughput of `mixture` on a preset, with the time breakdown.
 
     python benchmarks/train_throughput.py [--env fc-5x5] [--iterations 5] [--fast] [--threads T]
-                                          [--ppo-epochs E]
+                                          [--ppo-epochs E] [--num-envs N]
 
 Runs the real trainer (paper hyper-parameters, or the ``--fast`` profile of ``mixture train --fast``) for a
 few iterations after one warm-up iteration and reports env-steps/s over the training iterations (collect +
@@ -29,6 +29,7 @@ def main() -> None:
     p.add_argument("--fast", action="store_true")
     p.add_argument("--width", type=int, default=None)
     p.add_argument("--ppo-epochs", type=int, default=None, help="override the profile's PPO epochs")
+    p.add_argument("--num-envs", type=int, default=None, help="override the profile's parallel envs")
     args = p.parse_args()
 
     import dataclasses
@@ -46,6 +47,8 @@ def main() -> None:
         argv += ["--width", str(args.width)]
     if args.ppo_epochs:
         argv += ["--ppo-epochs", str(args.ppo_epochs)]
+    if args.num_envs:
+        argv += ["--num-envs", str(args.num_envs)]
     if args.fast:
         argv.append("--fast")
     cfg, _ = config_from_args(build_parser().parse_args(argv))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -28,6 +29,19 @@ OVERRIDE_FLAGS: tuple[tuple[str, type, str], ...] = (
 OVERRIDES: tuple[str, ...] = tuple(name for name, _, _ in OVERRIDE_FLAGS)
 
 
+def grad_norm(text: str) -> float | str:
+    """``--max-grad-norm``: a positive number, or ``none`` (no clipping)."""
+    if text.lower() == "none":
+        return "none"
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number or 'none'; got {text!r}")
+    return value
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     from mixture.algorithms import list_algorithms
 
@@ -47,6 +61,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bc", choices=["online", "offline", "none"], default=None)
     for name, type_, help_ in OVERRIDE_FLAGS:
         p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=type_, default=None, help=help_)
+    p.add_argument("--max-grad-norm", type=grad_norm, default=None, help="clip the policy / critic "
+                   "gradient norm at this value (5.0, the paper's Table 4), or 'none' (the original's "
+                   "medium / hard runs)")
     p.add_argument("--greedy-eval", action="store_true", help="evaluate with argmax actions")
     p.add_argument("--fast", action="store_true", help="the fast profile: 256 envs, 16384 frames per "
                    "iteration, 128-segment minibatches (16x the paper's on 5x5, 4x elsewhere), 3x learning "
@@ -93,6 +110,7 @@ def config_from_args(args):
     overrides = {k: getattr(args, k) for k in (
         "frames", "discriminator", "comm", "bc", "demos", "logger", *OVERRIDES)}
     overrides["greedy_eval"] = args.greedy_eval
+    overrides["max_grad_norm"] = None if args.max_grad_norm == "none" else args.max_grad_norm
     if args.fast:
         base = make_config(args.env, args.algo)
         profile = {**FAST_PROFILE, "ppo_epochs": FAST_PPO_EPOCHS[base.difficulty]}
@@ -107,7 +125,10 @@ def config_from_args(args):
             overrides["frames"] = base.iterations * base.frames_per_batch  # the paper's frame budget
     out = Path(args.out or f"runs/{args.algo}_{args.env}_s{args.seed}")
     overrides["out"] = str(out)
-    return make_config(args.env, args.algo, seed=args.seed, **overrides), out
+    cfg = make_config(args.env, args.algo, seed=args.seed, **overrides)
+    if args.max_grad_norm == "none":  # make_config reads None as "the default"
+        cfg = dataclasses.replace(cfg, max_grad_norm=None)
+    return cfg, out
 
 
 def cmd_train(args) -> int:

@@ -245,9 +245,10 @@ class Trainer:
     def _step(self, total: torch.Tensor) -> float:
         self.optim.zero_grad(set_to_none=True)
         total.backward()
-        norm = 0.0
         if self.cfg.max_grad_norm is not None:
             norm = float(torch.nn.utils.clip_grad_norm_(self.params, self.cfg.max_grad_norm))
+        else:  # no clipping (the original's medium / hard runs); the norm is still logged
+            norm = float(torch.nn.utils.get_total_norm([p.grad for p in self.params if p.grad is not None]))
         self.optim.step()
         return norm
 

@@ -1,5 +1,6 @@
 """End-to-end smoke runs, determinism, resume equivalence, bad input and non-finite losses."""
 
+import dataclasses
 import json
 
 import pytest
@@ -213,3 +214,32 @@ def test_fast_profile_config_and_explicit_flags_win():
     argv = ["train", "--env", "fc-5x5", "--fast", "--ppo-epochs", "3", "--lr", "0.002", "--threads", "1"]
     cfg, _ = config_from_args(build_parser().parse_args(argv))
     assert (cfg.ppo_epochs, cfg.lr, cfg.threads) == (3, 0.002, 1)
+
+
+def test_max_grad_norm_flag_takes_a_number_or_none(capsys):
+    """``--max-grad-norm none`` is the original's medium / hard behaviour (no clipping, SPEC §11 #2)."""
+    from mixture.cli import build_parser
+    from mixture.cli.train import config_from_args
+
+    def parse(*extra):
+        return config_from_args(build_parser().parse_args(["train", "--env", "fc-10x10", *extra]))[0]
+
+    assert parse().max_grad_norm == 5.0
+    assert parse("--max-grad-norm", "1.5").max_grad_norm == 1.5
+    assert parse("--max-grad-norm", "none").max_grad_norm is None
+    assert parse("--fast", "--max-grad-norm", "None").max_grad_norm is None
+    for bad in ("0", "-1", "nan", "inf", "big"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["train", "--env", "fc-10x10", "--max-grad-norm", bad])
+        assert "--max-grad-norm: must be a positive number or 'none'" in capsys.readouterr().err
+
+
+def test_training_without_gradient_clipping_runs(tmp_path, monkeypatch):
+    cfg = make_config("fc-5x5", "mixture", seed=0, **TINY)
+    cfg = dataclasses.replace(cfg, max_grad_norm=None)
+    tr = Trainer(cfg, tmp_path / "run")
+    monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", lambda *a, **k: pytest.fail("clipped"))
+    summary = tr.run()
+    assert summary["iterations"] == 2
+    rows = read_metrics(tmp_path / "run" / "metrics.csv")[1:]
+    assert all(r["grad_norm"] > 0 for r in rows)  # still logged

@@ -20,7 +20,8 @@ import torch
 
 from mixture.experts.evaluate import episode_lengths, throughput
 
-#: Paper Table 3 (mean, std) in steps; FC rows are the 1-fire configuration (SPEC §4.6).
+#: Paper Table 3 (mean, std) in steps; FC rows are the 1-fire configuration
+#: (docs/original.md#expert-performance).
 PAPER = {
     "pp-5x5": (8.573, 2.175), "pp-10x10": (12.221, 3.017), "pp-20x20": (24.915, 5.512),
     "pcp-5x5": (9.677, 2.628), "pcp-10x10": (14.763, 3.858), "pcp-20x20": (27.701, 6.617),

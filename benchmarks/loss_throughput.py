@@ -2,8 +2,8 @@
 
 Reproduce:  python benchmarks/loss_throughput.py            (add --reps N, --configs fc-5x5, --quick)
 
-Configurations (SPEC §8.2): FC 5x5 at width 64 and FC 10x10 at width 256, each measured with 1 and 2
-intra-op threads. Variants:
+Configurations (docs/original.md#per-difficulty-settings): FC 5x5 at width 64 and FC 10x10 at width 256, each
+measured with 1 and 2 intra-op threads. Variants:
 
 * ``full``  — attention comm + attention MIM + online BC + mixed discriminator: every term on; the
   policy batch is 512 segments x 8 steps (4096 frames) and the BC batch another 512 x 8 demo segments;

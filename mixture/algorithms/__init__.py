@@ -21,7 +21,8 @@ class Algorithm:
         reward: ``"gail"`` (discriminator reward ``log D``) or ``"env"`` (the env reward).
         discriminator: ``"mixed"``, ``"decentralized"`` or ``"centralized"`` (GAIL only).
         comm: policy communication: ``"attention"``, ``"concat"`` or ``"none"``.
-        env_messages: the env has 26 discrete messages and the demos carry K-means messages (SPEC §4.5).
+        env_messages: the env has 26 discrete messages and the demos carry K-means messages
+            (docs/original.md#k-means-messages).
         mim: MIM message-reconstruction term on.
         bc: ``"online"`` (auxiliary loss with PPO), ``"offline"`` (pretraining, then PPO) or ``"none"``.
             ``"auto"`` follows the original's per-difficulty use: none on 5x5, online otherwise.
@@ -42,7 +43,7 @@ class Algorithm:
 ALGORITHMS: dict[str, Algorithm] = {
     # The paper's method on every difficulty: mixed discriminator + attention comm + MIM + online BC.
     "mixture": Algorithm("mixture", "MixTURE"),
-    # SPEC §8.1 baselines.
+    # The original's baselines (docs/original.md#methods).
     "nc-ma-gail": Algorithm("nc-ma-gail", "NC MA-GAIL", discriminator="decentralized", comm="none",
                             mim=False, bc="auto"),
     "ma-gail": Algorithm("ma-gail", "MA-GAIL", discriminator="decentralized", comm="none",

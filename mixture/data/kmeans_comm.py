@@ -1,4 +1,5 @@
-"""The communication heuristic of the synthetic demonstrations (SPEC §4.5, supplement §4.4).
+"""The communication heuristic of the synthetic demonstrations (docs/original.md#k-means-messages,
+supplement §4.4).
 
 Per agent class, K-means (26 clusters by default) on the 2-frame stack ``[o_t, o_{t-1}]`` of the flat env
 observations (zeros for ``o_{t-1}`` at an episode start) of all agents of that class; an agent's message at
@@ -138,7 +139,7 @@ def _env_obs(cfg: EnvConfig, group: str, obs: torch.Tensor) -> torch.Tensor:
 
 def kmeans_messages(demos: TensorDictBase, cfg: EnvConfig, comm_size: int = 26, *, seed: int = 0,
                     null_message: bool = False, **kmeans_kwargs) -> dict[str, torch.Tensor]:
-    """K-means messages of a flat demo set (SPEC §4.5).
+    """K-means messages of a flat demo set (docs/original.md#k-means-messages).
 
     Reads ``(g, "observation") [T, n_g, obs_dim]`` (the env part, i.e. its last ``cfg.env_obs_dim(g)``
     entries, so a dataset that already has comm works too) and ``"is_init" [T, 1]``. Per group, fits
@@ -165,7 +166,7 @@ def receiver_senders(cfg: EnvConfig) -> dict[str, torch.Tensor]:
 
     Global index = position in ``concat(agents of cfg.groups, in env order)``. For a receiver, the senders
     are every other agent, named ``other_<class>_<k>`` (``k`` counts the senders of that class in env order,
-    skipping the receiver), sorted by that name (docs/layout.md, SPEC §3).
+    skipping the receiver), sorted by that name (docs/layout.md, docs/original.md#message-channel).
     """
     agents = [(g, i) for g in cfg.groups for i in range(cfg.teams[g])]
     out = {}

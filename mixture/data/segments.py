@@ -1,4 +1,4 @@
-"""8-step segments of demonstrations for recurrent (T-BPTT) behaviour cloning (SPEC §7.3).
+"""8-step segments of demonstrations for recurrent (T-BPTT) behaviour cloning (docs/original.md#bctrainer).
 
 Two ways to cut a flat demo set (``[T]``, whole episodes, ``("collector", "traj_ids")`` episode ids):
 

@@ -1,4 +1,5 @@
-"""FireCommander (SPEC §2.4): perception agents find a spreading wildfire, action agents douse it.
+"""FireCommander (docs/original.md#firecommander): perception agents find a spreading wildfire, action agents
+douse it.
 
 The fire is the simplified FARSITE front model of the original: each initial fire is a continuous
 *front* particle that drifts every step by ``C(R, U) * (sin Θ, cos Θ)`` and sets the cell it lands in on
@@ -6,7 +7,8 @@ fire (truncation to cells, clipping to the grid). Burning cells never burn out. 
 from the burning set and deletes every front in it. Wind (mean speed ``U(0,1)*N/5``, mean direction
 ``U(0, 2π)``, then ``N`` speeds ``~Normal(mean, 2)`` and ``N`` directions ``~Normal(mean, 2)``) and the
 per-cell spread rates ``U[1e-15, 7)`` are drawn at reset from the env's own seeded stream (the original
-drew the wind means from numpy's global RNG, SPEC §1.4 — fixed here so that ``seed`` reproduces FC).
+drew the wind means from numpy's global RNG, docs/original.md#seeding — fixed here so that ``seed``
+reproduces FC).
 """
 
 from __future__ import annotations

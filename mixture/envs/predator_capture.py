@@ -1,4 +1,5 @@
-"""Predator-Capture-Prey (SPEC §2.3): predators find the prey; capture agents, blind, must capture it."""
+"""Predator-Capture-Prey (docs/original.md#predator-capture-prey): predators find the prey; capture
+agents, blind, must capture it."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Predator-Prey (SPEC §2.2): predators with limited vision find a stationary prey and move onto it."""
+"""Predator-Prey (docs/original.md#predator-prey): predators with limited vision find a stationary prey and
+move onto it."""
 
 from __future__ import annotations
 

@@ -56,7 +56,8 @@ class EnvConfig:
         return len(self.teams) + 2
 
     def env_obs_dim(self, group: str) -> int:
-        """Size of the flat env observation ``[pos(2), vision(C*(2v+1)^2)]`` (SPEC §1.3, §2.7)."""
+        """Size of the flat env observation ``[pos(2), vision(C*(2v+1)^2)]``
+        (docs/original.md#encoded-sizes)."""
         if group in SENSING_GROUPS:
             return 2 + self.n_channels() * (2 * self.vision + 1) ** 2
         return 2
@@ -91,7 +92,7 @@ def _fc(n, per, act, fires, v, steps, family="fc", period=None):
 
 
 PRESETS: dict[str, EnvConfig] = {
-    # Table 1 (synthetic dataset); SPEC §2.6.
+    # Table 1 (synthetic dataset); docs/original.md#presets.
     "pp-5x5": _pp(5, 3, 0, 20),
     "pp-10x10": _pp(10, 6, 1, 80),
     "pp-20x20": _pp(20, 10, 2, 80),
@@ -101,9 +102,9 @@ PRESETS: dict[str, EnvConfig] = {
     "fc-5x5": _fc(5, 2, 1, 1, 1, 80),
     "fc-10x10": _fc(10, 3, 3, 1, 1, 80),
     "fc-20x20": _fc(20, 6, 4, 1, 2, 80),
-    # Table 2 (human study): SimpleFireCommander, propagation period 12, 80-step cap (SPEC §10.2).
-    # The paper's team sizes and fire counts; the original code's 5 action agents at 20x20 is the
-    # override ``make("fc-human-hard", n_action=5)``.
+    # Table 2 (human study): SimpleFireCommander, propagation period 12, 80-step cap
+    # (docs/original.md#training-on-human-data). The paper's team sizes and fire counts; the original code's 5
+    # action agents at 20x20 is the override ``make("fc-human-hard", n_action=5)``.
     "fc-human-easy": _fc(8, 3, 2, 1, 1, 80, "simple_fc", 12),
     "fc-human-moderate": _fc(10, 2, 2, 5, 1, 80, "simple_fc", 12),
     "fc-human-hard": _fc(20, 4, 6, 10, 2, 80, "simple_fc", 12),

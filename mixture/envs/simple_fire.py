@@ -1,4 +1,5 @@
-"""SimpleFireCommander (SPEC §2.5): the human-study variant with a random-walk fire.
+"""SimpleFireCommander (docs/original.md#simplefirecommander): the human-study variant with a random-walk
+fire.
 
 Same spaces, observations and step order as FireCommander. With ``fire_propagation_period = p`` the
 fronts (initially the initial fire cells) move every ``p`` steps by ``(dx, dy)`` each uniform in

@@ -1,5 +1,5 @@
-"""Scripted expert demonstrators (SPEC §4.1–4.3): Predator-Prey, Predator-Capture-Prey, FireCommander
-(also SimpleFireCommander / ``fc-human-*``).
+"""Scripted expert demonstrators (docs/original.md#experts): Predator-Prey, Predator-Capture-Prey,
+FireCommander (also SimpleFireCommander / ``fc-human-*``).
 
 >>> from mixture.envs import make
 >>> from mixture.experts import make_expert
@@ -13,11 +13,11 @@ env's episode starts (``"is_init"`` if the tensordict has it, else ``"episode_le
 
 Variants: ``variant="original"`` (the default) reproduces the authors' code, including the two flagged
 FireCommander bugs (transposed tie-breaker, "nearby fire" test that is always true), because that code is
-what produced the paper's Table 3 and its demonstration sets (SPEC §4.6); ``variant="corrected"`` fixes
-both (see :mod:`mixture.experts.fire`). The Predator-Prey and Predator-Capture-Prey experts have no flagged
-bug, so both variants are the same there. Exact random streams differ from the original (numpy
-``Generator`` draws, scipy's Hungarian instead of networkx's matching); the statistics match (see
-``docs/experts.md``).
+what produced the paper's Table 3 and its demonstration sets (docs/original.md#expert-performance);
+``variant="corrected"`` fixes both (see :mod:`mixture.experts.fire`). The Predator-Prey and
+Predator-Capture-Prey experts have no flagged bug, so both variants are the same there. Exact random streams
+differ from the original (numpy ``Generator`` draws, scipy's Hungarian instead of networkx's matching); the
+statistics match (see ``docs/experts.md``).
 """
 
 from __future__ import annotations

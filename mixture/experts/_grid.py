@@ -1,4 +1,4 @@
-"""Vectorised grid helpers shared by the experts (SPEC §1.1, §4).
+"""Vectorised grid helpers shared by the experts (docs/original.md#grid-and-actions, #experts).
 
 All arrays are numpy, batched over envs on the leading axis. Positions are ``[..., 2]`` integer arrays
 holding ``(x, y)``; maps are ``[B, N, N]`` indexed ``[b, y, x]``.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Unit steps of actions 0..3 as ``(dx, dy)``: up, right, down, left (SPEC §1.1).
+#: Unit steps of actions 0..3 as ``(dx, dy)``: up, right, down, left (docs/original.md#grid-and-actions).
 CARDINALS = np.array([[0, -1], [1, 0], [0, 1], [-1, 0]], dtype=np.int64)
 STAY = 4
 ACT = 5
@@ -20,8 +20,9 @@ def decode_pos(pos: np.ndarray, map_size: int) -> np.ndarray:
 
 
 def direction_to(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Action id of ``Position.direction_to`` (SPEC §1.1): horizontal if ``|dx| >= |dy|`` (x wins ties),
-    vertical otherwise; 4 (stay) when ``src == dst``. Works elementwise on ``[..., 2]`` arrays."""
+    """Action id of ``Position.direction_to`` (docs/original.md#grid-and-actions): horizontal if
+    ``|dx| >= |dy|`` (x wins ties), vertical otherwise; 4 (stay) when ``src == dst``. Works elementwise on
+    ``[..., 2]`` arrays."""
     dx = dst[..., 0] - src[..., 0]
     dy = dst[..., 1] - src[..., 1]
     horiz = np.abs(dx) >= np.abs(dy)

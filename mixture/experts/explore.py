@@ -1,4 +1,5 @@
-"""Batched greedy exploration (``get_explore_actions`` of SPEC §4.1 step 3), shared by the PP and PCP experts.
+"""Batched greedy exploration (``get_explore_actions``, step 3 of docs/original.md#predator-prey-expert),
+shared by the PP and PCP experts.
 
 Values are kept in integer tenths so every comparison is exact: ``V = 10 * (# unobserved cells within
 Chebyshev v) - (# unobserved 4-neighbours)`` is ten times the original's ``count - 0.1 * neighbours``.
@@ -16,8 +17,8 @@ N_ORDERINGS = 10
 
 
 def target_values(observed: np.ndarray, vision: int) -> np.ndarray:
-    """High-level value map ``V`` (integer tenths) of SPEC §4.1: unobserved cells an agent at ``c`` would
-    see, minus 0.1 per unobserved 4-neighbour of ``c``."""
+    """High-level value map ``V`` (integer tenths) of docs/original.md#predator-prey-expert: unobserved cells
+    an agent at ``c`` would see, minus 0.1 per unobserved 4-neighbour of ``c``."""
     unobs = ~observed
     return 10 * box_count(unobs, vision) - neighbour_count(unobs)
 

@@ -1,4 +1,5 @@
-"""FireCommander expert (SPEC §4.3), batched over envs; also drives SimpleFireCommander (``fc-human-*``).
+"""FireCommander expert (docs/original.md#firecommander-expert), batched over envs; also drives
+SimpleFireCommander (``fc-human-*``).
 
 Team memory (per env, cleared on reset): the belief map ``P[N, N]`` (initially 0.1) and
 ``actively_observed[N, N]``. Each step:

@@ -26,7 +26,7 @@ class ExpertPolicy(TensorDictModuleBase):
     With a comm-enabled env (``cfg.comm_size``) the expert does not communicate: it also writes
     ``(g, "message")`` = the env's "no message" convention (index ``comm_size - 1`` = null with
     ``null_message``, else 0), so that it can run in such envs; demonstration messages come from the K-means
-    heuristic applied to a dataset afterwards (SPEC §4.5).
+    heuristic applied to a dataset afterwards (docs/original.md#k-means-messages).
     """
 
     def __init__(self, config: EnvConfig, core, name: str, variant: str):

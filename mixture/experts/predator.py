@@ -1,4 +1,4 @@
-"""Predator-Prey and Predator-Capture-Prey experts (SPEC §4.1, §4.2), batched over envs.
+"""Predator-Prey and Predator-Capture-Prey experts (docs/original.md#predator-prey-expert), batched over envs.
 
 Team memory (per env, cleared on reset): ``prey[N, N]`` (known prey cells) and ``observed[N, N]`` (ever
 seen), both built only from the agents' observations:

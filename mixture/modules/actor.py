@@ -1,4 +1,5 @@
-"""Per-class recurrent encoder: ``Linear + ReLU -> GRU`` (SPEC §5.3), one parameter set per agent class.
+"""Per-class recurrent encoder: ``Linear + ReLU -> GRU`` (docs/original.md#recurrent-encoder), one parameter
+set per agent class.
 
 All agents of a class share the weights, so each group costs one batched matmul per layer (no loop over
 agents). The hidden state is handled the TorchRL way:
@@ -9,11 +10,12 @@ agents). The hidden state is handled the TorchRL way:
 * **recurrent mode** (inside ``torchrl.modules.set_recurrent_mode(True)``, which every ``LossModule``
   enters): the input is laid out ``[*B, T]`` with time as the **last** batch dim; the stored
   ``(g, "rhs")`` of step 0 starts each row and the state is zeroed wherever ``is_init`` is True (also in
-  the middle of a row), which is MixTURE's "stored state at segment start, no burn-in" (SPEC §7.1).
+  the middle of a row), which is MixTURE's "stored state at segment start, no burn-in"
+  (docs/original.md#ppotrainer).
 
 ``make_tensordict_primer()`` returns the ``TensorDictPrimer`` that registers ``(g, "rhs")`` (with the
 agent dimension) for every group; a collector needs it, otherwise the state silently restarts from zero
-at every step (TORCHRL_NOTES §3.1, pitfall 10.5).
+at every step (docs/torchrl_notes.md#recurrent-state-needs-a-primer).
 """
 
 from __future__ import annotations
@@ -139,7 +141,7 @@ class RecurrentEncoder(TensorDictModuleBase):
                 x = torch.relu(net.encoder(obs))
                 y = net.step(x.reshape(-1, H), h.reshape(-1, H)).reshape(*obs.shape[:-1], H)
             td.set((g, "embedding"), y)
-            ensure_group(td, ("next",), g, n)  # the group sub-td needs the agent dim (pitfall 10.4)
+            ensure_group(td, ("next",), g, n)  # agent dim: docs/torchrl_notes.md#nested-groups-under-next
             td.set(("next", g, "rhs"), y.unsqueeze(-2))
         return td
 

@@ -1,4 +1,4 @@
-"""Communication between agents at the same timestep, after the GRU (SPEC §5.4, §5.5).
+"""Communication between agents at the same timestep, after the GRU (docs/original.md#agent-architectures).
 
 Each module reads every group's ``(g, "embedding")`` ``[*B, n_g, H]`` (the messages ``h_j``) and writes
 ``(g, "comm_embedding")`` ``[*B, n_g, out_features]``, the input of the action heads.
@@ -7,7 +7,8 @@ Each module reads every group's ``(g, "embedding")`` ``[*B, n_g, H]`` (the messa
   all agents of all groups, ``E = LayerNorm(H + ReLU(MHA(H, H, H)))``; no positional / identity embedding,
   so it is permutation-equivariant. Cost O(n^2) in the number of agents.
 * ``ConcatComm``: the fully-connected channel; agent i's head reads ``[h_j for j != i] ++ [h_i]`` with the
-  other agents of each class in a random order at every call (SPEC §5.1); ``out_features = n_agents * H``.
+  other agents of each class in a random order at every call (docs/original.md#within-class-shuffling);
+  ``out_features = n_agents * H``.
 * ``NoComm``: ``comm_embedding = embedding``.
 
 All are differentiable: agent i's loss reaches agent j's encoder and GRU.

@@ -1,10 +1,10 @@
-"""Centralised critic, one MLP per class (SPEC §5.2).
+"""Centralised critic, one MLP per class (docs/original.md#centralised-critic).
 
 For agent i of class c: input ``[obs_j, onehot(a_j) for every other agent j (class blocks in env order,
 agents within a class in a random order at each call)] ++ [obs_i]`` -> ``Linear(width) -> ReLU ->
 Linear(width) -> ReLU -> Linear(1)`` (final weight x 0.01). Not recurrent. It sees every observation and
 the **other** agents' current actions, never agent i's own action. With messages (``comm_size``) an
-agent's action encoding is ``[onehot(message), onehot(action)]`` (SPEC §1.3).
+agent's action encoding is ``[onehot(message), onehot(action)]`` (docs/original.md#observation-encoding).
 
 Keys read: ``(g, "observation")`` ``[*B, n_g, obs_dim_g]``, ``(g, "action")`` ``[*B, n_g]`` int64
 [, ``(g, "message")``] for every group. Keys written: ``(g, "state_value")`` ``[*B, n_g, 1]``.

@@ -1,4 +1,4 @@
-"""GAIL discriminators (SPEC §6.1) and the reward they give.
+"""GAIL discriminators (docs/original.md#discriminators) and the reward they give.
 
 All are MLPs ``Linear(in, 64) -> ReLU -> Linear(64, 64) -> ReLU -> Linear(64, 1)`` returning a **logit**
 (``D = sigmoid(logit)``, ``D -> 1`` means "expert"), width 64 in every experiment of the paper.
@@ -12,8 +12,8 @@ kind                input for agent i                           output          
 ==================  ==========================================  ===========================  ==============
 
 In ``mixed`` the agents of each class are presented in a random within-class order, one permutation per
-call shared by all receivers (SPEC §5.1, §6.1); the own observation is included, as in the original.
-Actions are ``[onehot(message), onehot(action)]`` when the env has messages.
+call shared by all receivers (docs/original.md#discriminator-inputs); the own observation is included, as in
+the original. Actions are ``[onehot(message), onehot(action)]`` when the env has messages.
 
 Keys read: ``(g, "observation")``, ``(g, "action")`` [, ``(g, "message")``]. Keys written:
 ``(g, "d_logit")`` ``[*B, n_g, 1]``.
@@ -22,8 +22,9 @@ Keys read: ``(g, "observation")``, ``(g, "action")`` [, ``(g, "message")``]. Key
 (``log D + eps`` by default, as the original's ``log D`` with the epsilon it lacked).
 
 Learning rate: the original's mixed and decentralised discriminators silently ignored their ``lr``
-argument and trained at Adam's default 1e-3 (SPEC §6.1 [BUG]); here the optimiser is built by the caller
-(``mixture.objectives.DiscriminatorLoss.make_optimizer(lr)``) and the given ``lr`` is used.
+argument and trained at Adam's default 1e-3 (a bug, docs/original.md#discriminator-learning-rate); here the
+optimiser is built by the caller (``mixture.objectives.DiscriminatorLoss.make_optimizer(lr)``) and the given
+``lr`` is used.
 """
 
 from __future__ import annotations

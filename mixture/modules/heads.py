@@ -1,4 +1,4 @@
-"""Per-class policy heads and the categorical sampler (SPEC §5.8).
+"""Per-class policy heads and the categorical sampler (docs/original.md#policy-heads).
 
 ``GroupHeads`` maps ``(g, "comm_embedding")`` ``[*B, n_g, F]`` to ``(g, "logits")`` ``[*B, n_g, A_g]``
 and, when the env has a discrete message (``comm_size = M``), ``(g, "message_logits")`` ``[*B, n_g, M]``
@@ -6,7 +6,7 @@ and, when the env has a discrete message (``comm_size = M``), ``(g, "message_log
 
 ``CategoricalSampler`` draws ``(g, "action")`` ``[*B, n_g]`` int64 (and ``(g, "message")``) from those
 logits and writes ``(g, "action_log_prob")`` ``[*B, n_g]``, the **joint** log-probability of action and
-message (the heads are independent; SPEC §5.8). It samples unless the exploration type is
+message (the heads are independent; docs/original.md#policy-heads). It samples unless the exploration type is
 ``DETERMINISTIC`` / ``MODE`` (argmax), like the original, which always samples.
 """
 
@@ -22,7 +22,7 @@ from mixture.modules.spec import AgentGroups, check_index
 
 
 def scaled_linear(in_features: int, out_features: int, scale: float = 0.01) -> nn.Linear:
-    """``nn.Linear`` with its weight (not bias) multiplied by ``scale`` (SPEC §5.1 head init)."""
+    """``nn.Linear`` with its weight (not bias) multiplied by ``scale`` (docs/original.md#initialisation)."""
     layer = nn.Linear(in_features, out_features)
     with torch.no_grad():
         layer.weight.mul_(scale)

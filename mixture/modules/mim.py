@@ -1,10 +1,11 @@
-"""MIM reverse models: reconstruct agent i's message ``h_i`` from what the others sent (SPEC §5.6).
+"""MIM reverse models: reconstruct agent i's message ``h_i`` from what the others sent
+(docs/original.md#mim-reverse-models).
 
 Both variants predict ``h_i`` (agent i's GRU output, ``(g, "embedding")``) from the other agents'
 ``[logits_j, h_j]`` and agent i's own logits — **never from h_i itself**. The original attention variant
-(``FullAttentionMIMAgents``) also fed ``h_i`` as one of its tokens, so it could copy its target (SPEC §5.6
-[BUG]); this re-implementation excludes it in both variants. ``logits`` are the raw head outputs
-``[message_logits, logits]`` of the same forward pass.
+(``FullAttentionMIMAgents``) also fed ``h_i`` as one of its tokens, so it could copy its target (a bug,
+docs/original.md#mim-reverse-models); this re-implementation excludes it in both variants. ``logits`` are the
+raw head outputs ``[message_logits, logits]`` of the same forward pass.
 
 * ``MLPMimDecoder`` (``RecurrentMIMAgents2``): per receiver class, an MLP on
   ``[logits_j, h_j for j != i (within-class shuffled)] ++ [logits_i]`` -> width -> ReLU -> width -> ReLU -> H.

@@ -1,4 +1,5 @@
-"""Reward normalisation by the running std of the discounted reward sum (SPEC §6.2).
+"""Reward normalisation by the running std of the discounted reward sum
+(docs/original.md#reward-normalisation).
 
 Per agent, a discounted sum ``G <- gamma * G + r_t`` runs over the concatenated stream of all batches
 (never reset at episode or batch boundaries, as the original); ``G`` feeds a running mean / variance
@@ -6,7 +7,7 @@ Per agent, a discounted sum ``G <- gamma * G + r_t`` runs over the concatenated 
 ``std(G) + eps`` with the std as of that step (including the current step). No mean subtraction, no
 clipping. Differences from the original: the statistics are pooled over the parallel envs of the batch
 (one env stream in the original), and the std is taken as 1 until two samples have been seen (the
-original returned the first reward there, flipping its sign — SPEC §6.2 [QUIRK]).
+original returned the first reward there, flipping its sign — docs/original.md#reward-normalisation).
 
 Keys read / written (in place): ``(*prefix, g, "reward")`` ``[*E, T, n_g, 1]`` with time the last batch
 dim (``time_batch=True``, a collected batch) or ``[*E, n_g, 1]`` as one step (``time_batch=False``).

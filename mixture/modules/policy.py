@@ -108,11 +108,13 @@ def make_policy(
 
     Args:
         spec: ``AgentGroups``, an ``EnvConfig`` or a preset name.
-        width: encoder / GRU / attention width (64 for 5x5, 256 for 10x10 and 20x20; SPEC §8.2).
+        width: encoder / GRU / attention width (64 for 5x5, 256 for 10x10 and 20x20;
+            docs/original.md#per-difficulty-settings).
         comm: ``"attention"`` (MixTURE medium/hard, BC+DC), ``"concat"`` (MixTURE easy) or ``"none"``
             (MARL / MA-GAIL baselines).
         num_heads: attention heads (2).
-        shuffle: within-class permutation in the concatenation channel (SPEC §5.1).
+        shuffle: within-class permutation in the concatenation channel
+            (docs/original.md#within-class-shuffling).
         message_head: add the discrete message head; default: iff ``spec.comm_size``.
         validate: check input keys, shapes and finiteness (clear errors).
     """

@@ -1,4 +1,5 @@
-"""Within-class permutation of the "other agents" a network consumes (SPEC §5.1).
+"""Within-class permutation of the "other agents" a network consumes
+(docs/original.md#within-class-shuffling).
 
 Whenever a network reads a list of agents (critic, concatenation channel, MIM decoder, mixed
 discriminator), the agents of each class are presented in a random order, redrawn at every call, while
@@ -26,8 +27,8 @@ class ClassGather(nn.Module):
         include_self: if ``False`` the receiver itself is left out of its own class block.
         shuffle: draw a random within-class order at every call (the original's
             ``permute_within_classes=True``); ``False`` keeps the env order.
-        shared: one permutation for all receivers of the call (the mixed discriminator, SPEC §6.1)
-            instead of one per receiver (critic, channel, MIM).
+        shared: one permutation for all receivers of the call (the mixed discriminator,
+            docs/original.md#discriminator-inputs) instead of one per receiver (critic, channel, MIM).
 
     ``forward(features)`` takes ``{g: Tensor[*B, n_g, D_g]}`` and returns ``Tensor[*B, n_r, K]`` with
     ``K = sum_g k_g * D_g`` (``k_g`` agents read from class ``g``), class blocks in env order.

@@ -79,7 +79,8 @@ class AgentGroups:
         return self.n_actions[g] + (self.comm_size or 0)
 
     def action_dim(self, g: str) -> int:
-        """Width of the one-hot action encoding ``[onehot(message), onehot(action)]`` (SPEC §1.3)."""
+        """Width of the one-hot action encoding ``[onehot(message), onehot(action)]``
+        (docs/original.md#observation-encoding)."""
         return self.n_actions[g] + (self.comm_size or 0)
 
 
@@ -140,7 +141,8 @@ def check_index(
 
 
 def ensure_group(td: TensorDictBase, prefix: tuple[str, ...], g: str, n: int) -> None:
-    """Create ``td[(*prefix, g)]`` with the agent batch dim if absent (TORCHRL_NOTES pitfall 10.4)."""
+    """Create ``td[(*prefix, g)]`` with the agent batch dim if absent
+    (docs/torchrl_notes.md#nested-groups-under-next)."""
     from tensordict import TensorDict
 
     key: tuple[str, ...] = ()

@@ -1,5 +1,6 @@
-"""Evaluation in steps-to-finish (SPEC §7.2): N episodes, sampled (or greedy) actions, a failure counts
-as ``max_steps``. The N episodes run as one batched env (``num_envs = N``), each env's first episode."""
+"""Evaluation in steps-to-finish (docs/original.md#evaluation): N episodes, sampled (or greedy) actions, a
+failure counts as ``max_steps``. The N episodes run as one batched env (``num_envs = N``), each env's first
+episode."""
 
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ import numpy as np
 from mixture.training.metrics import read_metrics
 from mixture.training.stats import bootstrap_iqm
 
-#: BC+DC episode lengths of the original (hard-coded in its plot script, SPEC §8.1).
+#: BC+DC episode lengths of the original (hard-coded in its plot script, docs/original.md#methods).
 BC_DC_REFERENCE = {
     "pp-5x5": 11.58, "pcp-5x5": 14.93, "fc-5x5": 38.25,
     "pp-10x10": 19.70, "pcp-10x10": 62.43, "fc-10x10": 52.68,

@@ -1,4 +1,5 @@
-"""Aggregate statistics across seeds (SPEC §9): IQM and bootstrapped IQM confidence bands."""
+"""Aggregate statistics across seeds (docs/original.md#statistics): IQM and bootstrapped IQM confidence
+bands."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The K-means communication heuristic (SPEC §4.5) and the message layout of the env's comm option."""
+"""The K-means communication heuristic (docs/original.md#k-means-messages) and the message layout of
+the env's comm option."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Scripted scenarios for the dynamics of SPEC §2 (each sets a hand-made state on env 0)."""
+"""Scripted scenarios for the dynamics of docs/original.md#environments (each sets a hand-made state
+on env 0)."""
 
 import pytest
 import torch

@@ -26,7 +26,8 @@ def test_observation_sizes_follow_spec(preset):
     assert td["state"].shape == (3, len(cfg.teams) + 1, cfg.map_size, cfg.map_size)
 
 
-# SPEC §2.7: encoded sizes (no comm / with the 26-message comm option, no null message).
+# Encoded sizes of the original (docs/original.md#encoded-sizes): no comm / with the 26-message comm
+# option, no null message.
 SIZES = {
     "pp-5x5": {"predator": (5, 57)}, "pp-10x10": {"predator": (29, 159)}, "pp-20x20": {"predator": (77, 311)},
     "pcp-5x5": {"predator": (6, 58), "capture": (2, 54)},

@@ -61,7 +61,7 @@ def test_predator_that_sees_the_prey_steps_towards_it(prey, expected):
     cfg = resolve("pp-10x10")  # vision 1 (3x3)
     pol = make_expert(cfg, seed=0)
     agents = {"predator": [(5, 4), (0, 0), (9, 9), (0, 9), (9, 0), (2, 7)]}
-    # diagonal prey (|dx| = |dy|): the x axis wins (SPEC §1.1)
+    # diagonal prey (|dx| = |dy|): the x axis wins (docs/original.md#grid-and-actions)
     a = act(pol, cfg, agents, [prey])["predator"]
     assert a[0] == expected
     # every other predator heads for the same (now known) prey too

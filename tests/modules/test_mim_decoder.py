@@ -1,4 +1,5 @@
-"""MIM decoders reconstruct h_i from the others, never from h_i itself (SPEC §5.6 leak fixed)."""
+"""MIM decoders reconstruct h_i from the others, never from h_i itself (the original's leak fixed,
+docs/original.md#mim-reverse-models)."""
 
 from __future__ import annotations
 

@@ -137,5 +137,6 @@ def test_collector_finds_exactly_one_primer(fc_spec):
     from torchrl.modules.utils import get_primers_from_module
 
     primer = get_primers_from_module(make_policy(fc_spec, H, "attention"))
-    assert isinstance(primer, TensorDictPrimer)  # not a Compose of duplicates (TORCHRL_NOTES pitfall 10.6)
+    # not a Compose of duplicates (docs/torchrl_notes.md#primers-of-wrapped-grus)
+    assert isinstance(primer, TensorDictPrimer)
     assert set(primer.primers.keys(True, True)) == {(g, "rhs") for g in fc_spec.groups}

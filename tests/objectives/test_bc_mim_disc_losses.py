@@ -116,7 +116,7 @@ def test_gradient_penalty_is_positive_and_differentiable(fc_spec):
 
 
 def test_discriminator_optimizer_honours_lr(fc_spec):
-    """SPEC §6.1 bug: the original ignored lr and trained at 1e-3."""
+    """The original's bug (docs/original.md#discriminator-learning-rate): it ignored lr, trained at 1e-3."""
     opt = DiscriminatorLoss(make_discriminator(fc_spec, "mixed")).make_optimizer(lr=1e-5)
     assert opt.param_groups[0]["lr"] == 1e-5
 

@@ -217,7 +217,8 @@ def test_fast_profile_config_and_explicit_flags_win():
 
 
 def test_max_grad_norm_flag_takes_a_number_or_none(capsys):
-    """``--max-grad-norm none`` is the original's medium / hard behaviour (no clipping, SPEC §11 #2)."""
+    """``--max-grad-norm none`` is the original's medium / hard behaviour (no clipping,
+    docs/original.md#gradient-clipping)."""
     from mixture.cli import build_parser
     from mixture.cli.train import config_from_args
 

@@ -1,13 +1,15 @@
-"""Behavioural cloning of integer expert actions over recurrent segments (SPEC §7.3, §7.4).
+"""Behavioural cloning of integer expert actions over recurrent segments (docs/original.md#bctrainer,
+#bc-hidden-state-bug).
 
 ``loss_bc = coef * sum_i mean_t(-log pi_i(a_t [, m_t] | history))`` over every agent of every group, the
 policy re-run in recurrent mode over ``[B, T]`` demo segments. TorchRL's own ``BCLoss`` cannot do this
-with integer actions of a ``ProbabilisticActor`` (TORCHRL_NOTES §4.3).
+with integer actions of a ``ProbabilisticActor`` (docs/torchrl_notes.md#behaviour-cloning).
 
 Demos carry no hidden state: a missing ``(g, "rhs")`` starts each segment from zeros; ``"is_init"``
 marks episode starts. To carry the state from segment to segment (the original ``BCTrainer``), copy
 ``("next", g, "rhs")`` of a segment's last step into the next segment's ``(g, "rhs")``, detached; this
-re-implementation keeps the BC state independent of the PPO minibatch (fixing SPEC §7.4 [BUG]).
+re-implementation keeps the BC state independent of the PPO minibatch (fixing the original's bug,
+docs/original.md#bc-hidden-state-bug).
 
 Keys read: ``(g, "observation")``, ``(g, "action")`` [``(g, "message")``], optional ``(g, "rhs")``,
 ``"is_init"``, ``("collector", "mask")``. Output: ``loss_bc``.

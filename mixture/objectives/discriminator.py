@@ -1,4 +1,4 @@
-"""Discriminator loss, paper eq. 1: expert -> 1, policy -> 0 (SPEC §6.1).
+"""Discriminator loss, paper eq. 1: expert -> 1, policy -> 0 (docs/original.md#discriminator-training).
 
 ``loss_discriminator = BCE(D(expert), 1) + BCE(D(policy), 0)`` with logits, each term the mean over all
 samples and all agents (the per-agent predictions of every group are pooled before the mean, as the
@@ -10,9 +10,9 @@ Expert samples are read from ``tensordict["expert"]`` (same batch as the policy 
 second argument ``loss(policy_td, expert_td)`` (any batch).
 
 Learning rate — bug fix: the original's mixed and decentralised discriminators ignored their ``lr``
-(1e-5 in every script) and trained at Adam's default 1e-3 (SPEC §6.1 [BUG]). ``make_optimizer(lr)``
-builds an Adam over the discriminator parameters with the ``lr`` given; pass ``lr=1e-3`` to replicate
-what the paper's numbers actually used.
+(1e-5 in every script) and trained at Adam's default 1e-3 (docs/original.md#discriminator-learning-rate).
+``make_optimizer(lr)`` builds an Adam over the discriminator parameters with the ``lr`` given (default 1e-3,
+what the paper's numbers actually used; ``lr=1e-5`` is Table 4's value).
 
 Keys read: the discriminator's in_keys at the root of both tds, optional ``("collector", "mask")``.
 Outputs: ``loss_discriminator`` [, ``loss_gradient_penalty``], diagnostics ``d_expert``, ``d_policy``.
@@ -30,7 +30,7 @@ from torchrl.objectives import LossModule
 
 from mixture.modules.discriminator import Discriminator
 from mixture.modules.spec import MissingKeyError
-from mixture.objectives._utils import read_mask
+from mixture.objectives._utils import make_adam, read_mask
 
 
 def _pooled(logits: dict[str, torch.Tensor], mask: torch.Tensor | None, batch_dims: int):
@@ -58,6 +58,8 @@ class DiscriminatorLoss(LossModule):
     class _AcceptedKeys:
         expert: NestedKey = "expert"
         mask: NestedKey = ("collector", "mask")
+        action: str = "action"
+        message: str = "message"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -69,13 +71,29 @@ class DiscriminatorLoss(LossModule):
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
 
-    def make_optimizer(self, lr: float = 1e-5, **kwargs) -> torch.optim.Adam:
-        """Adam over the discriminator parameters, honouring ``lr`` (the original did not, SPEC §6.1)."""
-        return torch.optim.Adam(self.discriminator.parameters(), lr=lr, **kwargs)
+    def make_optimizer(self, lr: float = 1e-3, **kwargs) -> torch.optim.Adam:
+        """Adam over the discriminator parameters, honouring ``lr`` (the original did not:
+        docs/original.md#discriminator-learning-rate). The default 1e-3 is what the original's discriminators
+        actually trained at (``TrainConfig`` agrees); the paper's Table 4 value is ``lr=1e-5``."""
+        return make_adam(self.discriminator.parameters(), lr=lr, **kwargs)
+
+    def _inputs(self, td: TensorDictBase) -> TensorDictBase:
+        """``td`` with the configured ``action`` / ``message`` leaves under the discriminator's names."""
+        k = self.tensor_keys
+        if (k.action, k.message) == ("action", "message"):
+            return td
+        spec = self.discriminator.spec
+        out = TensorDict(batch_size=td.batch_size, device=td.device)
+        for g in spec.groups:
+            out.set((g, "observation"), td.get((g, "observation")))
+            out.set((g, "action"), td.get((g, k.action)))
+            if spec.comm_size:
+                out.set((g, "message"), td.get((g, k.message)))
+        return out
 
     def terms(self, policy: TensorDictBase, expert: TensorDictBase) -> dict[str, torch.Tensor]:
         d = self.discriminator
-        f_pol, f_exp = d.features(policy), d.features(expert)
+        f_pol, f_exp = d.features(self._inputs(policy)), d.features(self._inputs(expert))
         z_pol, w_pol = _pooled(d.logits(f_pol), read_mask(policy, self.tensor_keys.mask), policy.batch_dims)
         z_exp, w_exp = _pooled(d.logits(f_exp), read_mask(expert, self.tensor_keys.mask), expert.batch_dims)
         loss = _bce(z_exp, 1.0, w_exp) + _bce(z_pol, 0.0, w_pol)

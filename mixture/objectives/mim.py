@@ -1,11 +1,11 @@
-"""MIM loss: ``loss_mim = coef * sum_i MSE(decoder_i(...), h_i)`` (SPEC §5.6).
+"""MIM loss: ``loss_mim = coef * sum_i MSE(decoder_i(...), h_i)`` (docs/original.md#mim-reverse-models).
 
 ``h_i`` is agent i's GRU output ``(g, "embedding")`` of the same policy forward; the MSE is the mean over
 the batch and the features, summed over agents. Nothing is detached by default (the original lets the MIM
 gradient shape ``h_i`` and the logits too); ``detach_target=True`` stops the gradient through the target.
 The decoder never reads ``h_i`` (see ``mixture.modules.mim``; the original attention variant leaked it).
-The original never trained the MLP decoder of MixTURE-easy (not in any optimiser, SPEC §5.7 [BUG]); here
-its parameters are part of this loss and get gradients.
+The original never trained the MLP decoder of MixTURE-easy (not in any optimiser, a bug:
+docs/original.md#untrained-modules); here its parameters are part of this loss and get gradients.
 
 Keys read: those of the policy, plus ``("collector", "mask")`` if present. Output: ``loss_mim``.
 """

@@ -13,18 +13,20 @@
   ``backward`` once is correct as long as the two optimisers step their own parameters.
 
 Schedule note: the original trains the discriminator once per iteration, in 128 + 128 transition
-minibatches, *before* the PPO epochs (SPEC §6.1, §11 #7). Inside this loss it is updated at every PPO
-minibatch (3 epochs); to follow the original schedule set ``discriminator_coef=0`` and run a
-``DiscriminatorLoss`` on its own loop.
+minibatches, *before* the PPO epochs (docs/original.md#discriminator-training, and row 7 of
+docs/original.md#differences-and-bugs). Inside this loss it is updated at every PPO minibatch (3 epochs);
+to follow the original schedule set ``discriminator_coef=0`` and run a ``DiscriminatorLoss`` on its own
+loop.
 
 Expert segments come from ``td["expert"]`` (same batch as ``td``) or the ``expert`` argument (any number
 of segments, same T). A coefficient at 0 (or a missing decoder / discriminator / expert batch) removes
 the term **and its computation**. When BC is on, the policy runs once on the policy and expert segments
 concatenated along the batch (each row is an independent sequence, so this is exact).
 
-Fixes relative to the original (SPEC §5.7, §6.1): every module — attention, LayerNorm, MIM decoder,
-discriminator — is a submodule of this loss and gets gradients in one step (``test_every_parameter_
-gets_a_gradient``); ``make_optimizers`` honours the discriminator learning rate.
+Fixes relative to the original (docs/original.md#untrained-modules, #discriminator-learning-rate): every
+module — attention, LayerNorm, MIM decoder, discriminator — is a submodule of this loss and gets gradients
+in one step (``test_every_parameter_gets_a_gradient``); ``make_optimizers`` honours the discriminator
+learning rate.
 """
 
 from __future__ import annotations
@@ -39,10 +41,11 @@ from torchrl.objectives import LossModule
 from mixture.modules.critic import CentralCritic
 from mixture.modules.discriminator import Discriminator
 from mixture.modules.policy import MixturePolicy
+from mixture.objectives._utils import make_adam
 from mixture.objectives.bc import BCLoss
 from mixture.objectives.discriminator import DiscriminatorLoss
 from mixture.objectives.mim import MIMLoss
-from mixture.objectives.ppo import PPOLoss
+from mixture.objectives.ppo import PPOLoss, deprecated_coeff
 
 
 class MixTURELoss(LossModule):
@@ -55,8 +58,11 @@ class MixTURELoss(LossModule):
         bc_coef: lambda_BC (10^-1 .. 10^-0.5 in the paper; 0 disables BC).
         mim_coef: lambda_MIM (0.1 easy, 0.01 medium/hard; 0 disables MIM).
         discriminator_coef: weight of ``loss_discriminator`` (0 disables it here).
-        clip_epsilon, critic_coef, entropy_coef, gamma, lmbda: PPO (0.2, 1, 0, 0.99, 0.5).
+        clip_epsilon, critic_coeff, entropy_coeff, gamma, lmbda: PPO (0.2, 1, 0, 0.99, 0.5; TorchRL's
+            spellings, ``critic_coef`` / ``entropy_coef`` are deprecated aliases).
         gp_coef: discriminator gradient penalty (0).
+
+    Each coefficient lives in one place: ``bc_coef`` / ``mim_coef`` read and set the sub-losses' ``coef``.
     """
 
     @dataclass
@@ -79,27 +85,54 @@ class MixTURELoss(LossModule):
         mim_coef: float = 0.01,
         discriminator_coef: float = 1.0,
         clip_epsilon: float = 0.2,
-        critic_coef: float = 1.0,
-        entropy_coef: float = 0.0,
+        critic_coeff: float | None = None,
+        entropy_coeff: float | None = None,
         gamma: float = 0.99,
         lmbda: float = 0.5,
         gp_coef: float = 0.0,
+        **deprecated,
     ) -> None:
+        critic_coeff = deprecated_coeff("critic_coeff", critic_coeff, "critic_coef", deprecated, 1.0)
+        entropy_coeff = deprecated_coeff("entropy_coeff", entropy_coeff, "entropy_coef", deprecated, 0.0)
+        if deprecated:
+            raise TypeError(f"MixTURELoss got unexpected keyword arguments {sorted(deprecated)}")
         super().__init__()
         self.policy, self.critic = policy, critic
         self.ppo = PPOLoss(
             policy,
             critic,
             clip_epsilon=clip_epsilon,
-            critic_coef=critic_coef,
-            entropy_coef=entropy_coef,
+            critic_coeff=critic_coeff,
+            entropy_coeff=entropy_coeff,
             gamma=gamma,
             lmbda=lmbda,
         )
         self.bc = BCLoss(policy, bc_coef)
         self.mim = MIMLoss(policy, mim_decoder, mim_coef) if mim_decoder is not None else None
         self.disc = DiscriminatorLoss(discriminator, gp_coef=gp_coef) if discriminator is not None else None
-        self.bc_coef, self.mim_coef, self.discriminator_coef = bc_coef, mim_coef, discriminator_coef
+        self.discriminator_coef = discriminator_coef
+
+    @property
+    def bc_coef(self) -> float:
+        """lambda_BC, stored once: ``self.bc.coef``."""
+        return self.bc.coef
+
+    @bc_coef.setter
+    def bc_coef(self, value: float) -> None:
+        self.bc.coef = value
+
+    @property
+    def mim_coef(self) -> float:
+        """lambda_MIM, stored once: ``self.mim.coef`` (0 without a decoder)."""
+        return 0.0 if self.mim is None else self.mim.coef
+
+    @mim_coef.setter
+    def mim_coef(self, value: float) -> None:
+        if self.mim is None:
+            if value:
+                raise ValueError("mim_coef > 0 needs a MIM decoder (MixTURELoss(..., mim_decoder=...))")
+            return
+        self.mim.coef = value
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         keys = {k: v for k, v in kwargs.items()}
@@ -109,7 +142,7 @@ class MixTURELoss(LossModule):
         for sub, names in (
             (self.bc, ("action", "message", "mask")),
             (self.mim, ("mask",)),
-            (self.disc, ("expert", "mask")),
+            (self.disc, ("expert", "mask", "action", "message")),
         ):
             if sub is not None:
                 chosen = {k: v for k, v in keys.items() if k in names}
@@ -124,7 +157,34 @@ class MixTURELoss(LossModule):
         """GAE on the collected ``[*E, T]`` batch (see ``PPOLoss.compute_advantage``)."""
         return self.ppo.compute_advantage(td)
 
-    value_estimator = compute_advantage
+    def make_value_estimator(self, value_type=None, **hyperparams) -> MixTURELoss:
+        """TorchRL's API, forwarded to the PPO term (``ValueEstimators.GAE`` only)."""
+        self.ppo.make_value_estimator(value_type, **hyperparams)
+        self.value_type = self.ppo.value_type
+        self._value_estimator = self.ppo.value_estimator
+        return self
+
+    @property
+    def in_keys(self) -> list:
+        """Every key ``forward`` may read: the PPO term's, the discriminator's and the expert sub-td."""
+        keys = list(self.ppo.in_keys)
+        if self.disc is not None:
+            keys += list(self.disc.discriminator.in_keys)
+        keys.append(self.tensor_keys.expert)
+        return list(dict.fromkeys(keys))
+
+    @property
+    def out_keys(self) -> list[str]:
+        keys = list(self.ppo.out_keys)
+        if self.bc_coef > 0:
+            keys.append("loss_bc")
+        if self.mim is not None and self.mim_coef > 0:
+            keys.append("loss_mim")
+        if self.disc is not None and self.discriminator_coef > 0:
+            keys += ["loss_discriminator", "d_expert", "d_policy"]
+            if self.disc.gp_coef > 0:
+                keys.append("loss_gradient_penalty")
+        return keys
 
     def discriminator_parameters(self) -> list[torch.nn.Parameter]:
         return [] if self.disc is None else list(self.disc.discriminator.parameters())
@@ -139,11 +199,14 @@ class MixTURELoss(LossModule):
                 out.append(p)
         return out
 
-    def make_optimizers(self, lr: float = 1e-3, discriminator_lr: float = 1e-5, **kwargs):
-        """``(Adam(policy_parameters, lr), Adam(discriminator, discriminator_lr) or None)``; both honour
-        their lr (the original discriminators silently used 1e-3, SPEC §6.1)."""
-        pol = torch.optim.Adam(self.policy_parameters(), lr=lr, **kwargs)
-        dis = torch.optim.Adam(self.discriminator_parameters(), lr=discriminator_lr) if self.disc else None
+    def make_optimizers(self, lr: float = 1e-3, discriminator_lr: float = 1e-3, **kwargs):
+        """``(Adam(policy_parameters, lr, **kwargs), Adam(discriminator, discriminator_lr) or None)``, both
+        honouring their lr (the original discriminators silently trained at 1e-3,
+        docs/original.md#discriminator-learning-rate; 1e-3 is the default for that reason, the paper's
+        Table 4 says 1e-5). ``kwargs`` (e.g. ``weight_decay``) go to the policy optimiser. The trainer
+        builds its optimisers here."""
+        pol = make_adam(self.policy_parameters(), lr=lr, **kwargs)
+        dis = self.disc.make_optimizer(discriminator_lr) if self.disc else None
         return pol, dis
 
     def _evaluate(self, td: TensorDictBase, expert: TensorDictBase | None):

@@ -1,4 +1,4 @@
-"""PPO for heterogeneous agent groups, written from one policy forward pass (SPEC §7.1).
+"""PPO for heterogeneous agent groups, written from one policy forward pass (docs/original.md#ppotrainer).
 
 Per agent i (all groups, any sizes):
 
@@ -6,16 +6,25 @@ Per agent i (all groups, any sizes):
 * advantages standardised per agent within the minibatch, ``(A - mean) / (std + 1e-8)``;
 * ``L_pi_i = -mean(min(ratio A, clip(ratio, 1 - 0.2, 1 + 0.2) A))``, ``L_V_i = mean((V_i - target_i)^2)``
   (no value clipping);
-* ``loss_objective = sum_i L_pi_i``, ``loss_critic = critic_coef * sum_i L_V_i`` (coefficient 1), optional
-  ``loss_entropy = -entropy_coef * sum_i mean(H_i)`` (default 0, i.e. absent, as in the original).
+* ``loss_objective = sum_i L_pi_i``, ``loss_critic = critic_coeff * sum_i L_V_i`` (coefficient 1), optional
+  ``loss_entropy = -entropy_coeff * sum_i mean(H_i)`` (default 0, i.e. absent, as in the original).
 
-``compute_advantage(td)`` (alias ``value_estimator``) runs GAE with gamma 0.99, lambda 0.5 on the full
-``[*E, T]`` collected batch (time last) with TorchRL's ``generalized_advantage_estimate``, per agent
-reward ``("next", g, "reward")``; ``done`` is used as ``terminated`` by default (time limit as terminal,
-as the original; ``set_keys(terminated="terminated")`` bootstraps truncated episodes instead). The critic of
-``s_{t+1}`` needs the other agents' actions at ``t+1``: they are read from step ``t+1`` of the batch; for the
-last step of each row (unknown next actions) the actions of step ``t`` stand in. Call it
-before cutting segments, and again each epoch to recompute with the current critic.
+``compute_advantage(td)`` runs GAE with gamma 0.99, lambda 0.5 on the full ``[*E, T]`` collected batch
+(time last) with TorchRL's ``generalized_advantage_estimate``, per agent reward ``("next", g, "reward")``;
+``done`` is used as ``terminated`` by default (time limit as terminal, as the original;
+``set_keys(terminated="terminated")`` bootstraps truncated episodes instead). The critic of ``s_{t+1}`` needs
+the other agents' actions at ``t+1``: they are read from step ``t+1`` of the batch. Where they are unknown —
+the last step of each row, and a step that ends its episode (step ``t+1`` then belongs to the next episode)
+— the actions of step ``t`` stand in. Call it before cutting segments, and again each epoch to recompute
+with the current critic. TorchRL's spelling works too: ``loss.make_value_estimator(ValueEstimators.GAE,
+gamma=..., lmbda=...)`` sets the parameters and ``loss.value_estimator(td)`` runs ``compute_advantage``
+(GAE is the only estimator: the critic reads every group and the other agents' next actions, which
+TorchRL's single-key estimators cannot express).
+
+Deliberately unlike TorchRL's ``ClipPPOLoss``: one recurrent policy forward serves every group (TorchRL's
+loss runs the actor once per call on one action key); advantages are standardised per agent; there is no
+value clipping. Coefficients use TorchRL's spellings ``critic_coeff`` / ``entropy_coeff`` (the old
+``critic_coef`` / ``entropy_coef`` still work, with a ``DeprecationWarning``).
 
 Keys read (per group ``g``, leaf names configurable with ``set_keys``): ``(g, "observation")``,
 ``(g, "action")`` [``(g, "message")``], ``(g, "action_log_prob")``, ``(g, "advantage")``,
@@ -26,12 +35,13 @@ Written by ``compute_advantage``: ``(g, "advantage")``, ``(g, "value_target")``,
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.objectives import LossModule
+from torchrl.objectives import LossModule, ValueEstimators
 from torchrl.objectives.value.functional import generalized_advantage_estimate
 
 from mixture.modules.critic import CentralCritic
@@ -39,15 +49,48 @@ from mixture.modules.policy import MixturePolicy
 from mixture.objectives._utils import agent_mean, agent_standardize, read_mask, require
 
 
+def deprecated_coeff(new: str, value: float | None, old: str, kwargs: dict, default: float) -> float:
+    """``value`` of the TorchRL spelling ``new``, or of the deprecated ``old`` one popped from ``kwargs``."""
+    if old in kwargs:
+        warnings.warn(f"{old!r} is deprecated; use {new!r} (TorchRL's spelling)", DeprecationWarning,
+                      stacklevel=3)
+        if value is not None:
+            raise TypeError(f"pass either {new!r} or the deprecated {old!r}, not both")
+        value = kwargs.pop(old)
+    return default if value is None else value
+
+
+class _GroupGAE:
+    """What ``PPOLoss.value_estimator`` returns: ``estimator(td)`` runs the loss's multi-group GAE."""
+
+    value_type = ValueEstimators.GAE
+
+    def __init__(self, loss: PPOLoss) -> None:
+        self._loss = loss
+
+    @property
+    def gamma(self) -> float:
+        return self._loss.gamma
+
+    @property
+    def lmbda(self) -> float:
+        return self._loss.lmbda
+
+    def __call__(self, tensordict: TensorDictBase, **kwargs) -> TensorDictBase:
+        return self._loss.compute_advantage(tensordict)
+
+
 class PPOLoss(LossModule):
     """Clipped PPO + value loss over all groups from a single recurrent policy forward.
 
     Args:
         policy: a ``MixturePolicy``; critic: a ``CentralCritic``.
-        clip_epsilon: 0.2. critic_coef: 1.0. entropy_coef: 0.0 (no entropy term unless > 0).
+        clip_epsilon: 0.2. critic_coeff: 1.0. entropy_coeff: 0.0 (no entropy term unless > 0).
         gamma, lmbda: GAE parameters (0.99, 0.5 in every MixTURE script).
         normalize_advantage: per agent, per minibatch (True).
     """
+
+    default_value_estimator = ValueEstimators.GAE
 
     @dataclass
     class _AcceptedKeys:
@@ -71,22 +114,72 @@ class PPOLoss(LossModule):
         critic: CentralCritic,
         *,
         clip_epsilon: float = 0.2,
-        critic_coef: float = 1.0,
-        entropy_coef: float = 0.0,
+        critic_coeff: float | None = None,
+        entropy_coeff: float | None = None,
         gamma: float = 0.99,
         lmbda: float = 0.5,
         normalize_advantage: bool = True,
         advantage_eps: float = 1e-8,
+        **deprecated,
     ) -> None:
+        critic_coeff = deprecated_coeff("critic_coeff", critic_coeff, "critic_coef", deprecated, 1.0)
+        entropy_coeff = deprecated_coeff("entropy_coeff", entropy_coeff, "entropy_coef", deprecated, 0.0)
+        if deprecated:
+            raise TypeError(f"PPOLoss got unexpected keyword arguments {sorted(deprecated)}")
         super().__init__()
         self.policy, self.critic = policy, critic
         self.spec = policy.agent_groups
-        self.clip_epsilon, self.critic_coef, self.entropy_coef = clip_epsilon, critic_coef, entropy_coef
+        self.clip_epsilon, self.critic_coeff, self.entropy_coeff = clip_epsilon, critic_coeff, entropy_coeff
         self.gamma, self.lmbda = gamma, lmbda
         self.normalize_advantage, self.advantage_eps = normalize_advantage, advantage_eps
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
+
+    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams) -> PPOLoss:
+        """TorchRL's constructor of the value estimator: only ``ValueEstimators.GAE`` (the default), with
+        ``gamma`` / ``lmbda`` hyper-parameters (``device`` is accepted and ignored)."""
+        value_type = self.default_value_estimator if value_type is None else value_type
+        if value_type != ValueEstimators.GAE:
+            raise NotImplementedError(
+                f"PPOLoss implements only ValueEstimators.GAE (multi-group GAE with a centralised critic); "
+                f"got {value_type!r}")
+        hyperparams.pop("device", None)
+        unknown = sorted(set(hyperparams) - {"gamma", "lmbda"})
+        if unknown:
+            raise TypeError(f"make_value_estimator: unknown hyper-parameters {unknown}; allowed: gamma, "
+                            "lmbda")
+        self.gamma = hyperparams.get("gamma", self.gamma)
+        self.lmbda = hyperparams.get("lmbda", self.lmbda)
+        self.value_type = value_type
+        self._value_estimator = _GroupGAE(self)
+        return self
+
+    @property
+    def in_keys(self) -> list:
+        """Every key ``forward`` reads (TorchRL's ``LossModule.in_keys``)."""
+        k = self.tensor_keys
+        keys = list(self.policy.in_keys)
+        for g in self.spec.groups:
+            leaves = [k.action, k.sample_log_prob, k.advantage]
+            if self.spec.comm_size:
+                leaves.append(k.message)
+            if self.critic_coeff > 0:
+                leaves.append(k.value_target)
+            keys += [(g, leaf) for leaf in leaves]
+        if self.critic_coeff > 0:
+            keys += list(self.critic.in_keys)
+        keys.append(k.mask)
+        return list(dict.fromkeys(keys))
+
+    @property
+    def out_keys(self) -> list[str]:
+        keys = ["loss_objective", "clip_fraction", "kl_approx"]
+        if self.entropy_coeff > 0:
+            keys.append("loss_entropy")
+        if self.critic_coeff > 0:
+            keys.append("loss_critic")
+        return keys
 
     # ------------------------------------------------------------------ advantages
     @torch.no_grad()
@@ -95,13 +188,19 @@ class PPOLoss(LossModule):
         if td.batch_dims < 1:
             raise ValueError("compute_advantage needs a [*E, T] batch with time as the last dim")
         keys = self.tensor_keys
-        v = self.critic(td.select(*self.critic.in_keys, strict=False).copy())
+        v = self.critic(self._critic_input(td))
         nxt = TensorDict(batch_size=td.batch_size, device=td.device)
         for g in self.spec.groups:
             nxt.set((g, "observation"), require(td, ("next", g, "observation"), "PPOLoss.compute_advantage"))
-            for leaf in (keys.action, keys.message) if self.spec.comm_size else (keys.action,):
-                a = td.get((g, leaf))
-                nxt.set((g, leaf), torch.cat([a[..., 1:, :], a[..., -1:, :]], dim=-2))  # a_{t+1}; last: a_T
+            # a_{t+1}; a_t where it is unknown: the row's last step, and a step that ends its episode
+            shape = require(td, (g, keys.action), "PPOLoss.compute_advantage").shape + (1,)
+            ends = self._flag(td, g, keys.done, shape).squeeze(-1)
+            ends = torch.cat([ends[..., :-1, :], torch.ones_like(ends[..., -1:, :])], dim=-2)
+            leaves = {"action": keys.action, "message": keys.message} if self.spec.comm_size else {
+                "action": keys.action}
+            for name, leaf in leaves.items():
+                a = require(td, (g, leaf), "PPOLoss.compute_advantage")
+                nxt.set((g, name), torch.where(ends, a, torch.cat([a[..., 1:, :], a[..., -1:, :]], dim=-2)))
         v_next = self.critic(nxt)
         for g in self.spec.groups:
             value = v.get((g, self.critic.value_key))
@@ -124,7 +223,17 @@ class PPOLoss(LossModule):
             td.set((g, keys.value), value)
         return td
 
-    value_estimator = compute_advantage  # TorchRL spelling
+    def _critic_input(self, td: TensorDictBase) -> TensorDictBase:
+        """The critic's inputs under its own key names, read from the configured ``action`` / ``message``
+        keys (so ``set_keys(action=...)`` reaches the critic too)."""
+        keys = self.tensor_keys
+        out = TensorDict(batch_size=td.batch_size, device=td.device)
+        for g in self.spec.groups:
+            out.set((g, "observation"), require(td, (g, "observation"), "PPOLoss"))
+            out.set((g, "action"), require(td, (g, keys.action), "PPOLoss"))
+            if self.spec.comm_size:
+                out.set((g, "message"), require(td, (g, keys.message), "PPOLoss"))
+        return out
 
     @staticmethod
     def _flag(td: TensorDictBase, g: str, leaf: str, shape) -> torch.Tensor:
@@ -142,18 +251,18 @@ class PPOLoss(LossModule):
         lps = self.policy.log_prob(
             evaluated,
             td,
-            with_entropy=self.entropy_coef > 0,
+            with_entropy=self.entropy_coeff > 0,
             action_key=keys.action,
             message_key=keys.message,
         )
         zero = next(iter(lps.values()))[0].new_zeros(())
         out = {"loss_objective": zero, "clip_fraction": zero, "kl_approx": zero}
-        if self.entropy_coef > 0:
+        if self.entropy_coeff > 0:
             out["loss_entropy"] = zero
         values = None
-        if self.critic_coef > 0:
+        if self.critic_coeff > 0:
             out["loss_critic"] = zero
-            values = self.critic(td.select(*self.critic.in_keys, strict=False).copy())
+            values = self.critic(self._critic_input(td))
         n_total = 0
         for g, (lp, ent) in lps.items():
             old = require(td, (g, keys.sample_log_prob), "PPOLoss").detach()
@@ -177,7 +286,7 @@ class PPOLoss(LossModule):
             n_total += lp.shape[-1]
             if ent is not None:
                 out["loss_entropy"] = (
-                    out["loss_entropy"] - self.entropy_coef * agent_mean(ent, mask, bd).sum()
+                    out["loss_entropy"] - self.entropy_coeff * agent_mean(ent, mask, bd).sum()
                 )
             if values is not None:
                 target = require(td, (g, keys.value_target), "PPOLoss").detach()
@@ -187,7 +296,7 @@ class PPOLoss(LossModule):
                         f"PPOLoss: group {g!r}: value {tuple(v.shape)} vs value_target {tuple(target.shape)}"
                     )
                 out["loss_critic"] = (
-                    out["loss_critic"] + self.critic_coef * agent_mean((v - target) ** 2, mask, bd).sum()
+                    out["loss_critic"] + self.critic_coeff * agent_mean((v - target) ** 2, mask, bd).sum()
                 )
         out["clip_fraction"] = out["clip_fraction"] / n_total
         out["kl_approx"] = out["kl_approx"] / n_total

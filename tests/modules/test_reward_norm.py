@@ -58,3 +58,26 @@ def test_state_carries_over_between_calls_and_agents_are_separate():
     # perception agents have different reward scales: their std differs
     s = split.std("perception")
     assert s[1] > s[0]
+
+
+def test_statistics_pool_every_parallel_env():
+    """The std at step t is the population std of the discounted sums G of *all* envs up to t (a second
+    formula: keep every G and call ``statistics.pstdev``), not of one env's stream."""
+    import statistics
+
+    spec = make_spec("pp-5x5", n_predator=1)
+    gen = torch.Generator().manual_seed(1)
+    E, T = 3, 5
+    scale = torch.tensor([1.0, 10.0, 0.1]).reshape(E, 1, 1, 1)  # envs on very different scales
+    r = torch.randn(E, T, 1, 1, generator=gen) * scale
+    out = RewardNormalizer(spec, gamma=0.9)(_td(spec, {"predator": r}))["next", "predator", "reward"]
+    seen, g = [], [0.0] * E
+    expected = torch.zeros(E, T)
+    for t in range(T):
+        for e in range(E):
+            g[e] = 0.9 * g[e] + r[e, t, 0, 0].item()
+        seen += g
+        std = statistics.pstdev(seen)
+        for e in range(E):
+            expected[e, t] = r[e, t, 0, 0].item() / (std + 1e-8)
+    torch.testing.assert_close(out[..., 0, 0], expected)

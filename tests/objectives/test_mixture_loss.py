@@ -34,7 +34,8 @@ def _touched(module):
 
 @pytest.mark.parametrize("comm,mim", [("attention", "attention"), ("concat", "mlp")])
 def test_every_parameter_gets_a_gradient_in_one_step(comm, mim):
-    """SPEC §5.7 bug fixed: attention, LayerNorm, MIM decoder and discriminator all train."""
+    """The original's bug fixed (docs/original.md#untrained-modules): attention, LayerNorm, MIM decoder and
+    discriminator all train."""
     spec = make_spec("fc-10x10")
     loss, *_ = _build(spec, comm, mim, bc_coef=0.1, mim_coef=0.01)
     td, demo = _data(spec)
@@ -103,7 +104,7 @@ def test_zero_coefficients_remove_terms_and_their_cost(fc_spec):
     out = loss(td, demo)
     assert not {"loss_bc", "loss_mim", "loss_discriminator"} & set(out.keys())
     assert calls == {"encoder_rows": [3], "decoder": 0, "disc": 0}  # the demos were never run
-    loss.bc_coef = loss.bc.coef = 0.5
+    loss.bc_coef = 0.5  # one copy: the BC term reads it
     calls["encoder_rows"].clear()
     out = loss(td, demo)
     assert "loss_bc" in out.keys() and calls["encoder_rows"] == [5]  # one forward over 3 + 2 segments

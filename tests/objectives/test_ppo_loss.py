@@ -54,7 +54,7 @@ def test_ppo_loss_by_hand(fc_spec):
 def test_entropy_bonus_by_hand(fc_spec):
     policy, critic = make_policy(fc_spec, H, "none"), make_critic(fc_spec, H)
     constant_heads(policy, BIAS)
-    out = PPOLoss(policy, critic, entropy_coef=0.1)(make_batch(fc_spec, (2, 3), H))
+    out = PPOLoss(policy, critic, entropy_coeff=0.1)(make_batch(fc_spec, (2, 3), H))
     ent = {g: -sum(math.exp(x) * x for x in log_softmax(b)) for g, b in BIAS.items()}
     expected = -0.1 * (2 * ent["perception"] + 1 * ent["action"])
     assert out["loss_entropy"].item() == pytest.approx(expected, rel=1e-5)

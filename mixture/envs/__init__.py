@@ -14,6 +14,7 @@ from .predator_capture import PredatorCaptureEnv
 from .predator_prey import PredatorPreyEnv
 from .presets import PRESETS, EnvConfig, list_presets, resolve
 from .simple_fire import SimpleFireCommanderEnv
+from .transforms import JointMessageAction
 
 ENV_CLASSES: dict[str, type[GridEnv]] = {
     "pp": PredatorPreyEnv,
@@ -34,7 +35,8 @@ def make(name: str, *, num_envs: int = 1, device="cpu", seed: int | None = None,
             env seeded ``seed + i``); ``None`` seeds from torch's global RNG.
         **overrides: validated config changes: ``n_prey`` / ``n_fires``, ``max_steps``, ``vision``,
             ``map_size``, team sizes (``n_predator``, ``n_capture``, ``n_perception``, ``n_action``),
-            ``fire_propagation_period`` (fc-human-*), ``comm_size`` and ``null_message`` (SPEC §3).
+            ``fire_propagation_period`` (fc-human-*), ``comm_size`` and ``null_message``
+            (docs/original.md#message-channel).
     """
     config = resolve(name, **overrides)
     return ENV_CLASSES[config.family](config, num_envs=num_envs, device=device, seed=seed)
@@ -46,12 +48,13 @@ def make_from_config(config: EnvConfig, *, num_envs: int = 1, device="cpu", seed
 
 
 def to_pettingzoo(name: str, seed: int | None = None, render_mode: str | None = None, **overrides):
-    """A :class:`pettingzoo.ParallelEnv` view of one env of preset ``name`` (see :mod:`.pettingzoo`)."""
-    from .pettingzoo import GridParallelEnv
+    """A :class:`pettingzoo.ParallelEnv` view of one env of preset ``name``: the same as
+    :func:`mixture.envs.pettingzoo.parallel_env` (which also takes ``max_cycles`` and ``joint_action``)."""
+    from .pettingzoo import parallel_env
 
-    return GridParallelEnv(make(name, num_envs=1, seed=seed, **overrides), render_mode=render_mode)
+    return parallel_env(name, seed=seed, render_mode=render_mode, **overrides)
 
 
 __all__ = ["make", "make_from_config", "list_presets", "resolve", "to_pettingzoo", "PRESETS", "EnvConfig",
            "GridEnv", "PredatorPreyEnv", "PredatorCaptureEnv", "FireCommanderEnv",
-           "SimpleFireCommanderEnv", "ENV_CLASSES"]
+           "SimpleFireCommanderEnv", "ENV_CLASSES", "JointMessageAction"]

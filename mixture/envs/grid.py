@@ -1,10 +1,10 @@
 """The batched grid world shared by every environment of the paper.
 
 :class:`GridEnv` is a :class:`torchrl.envs.EnvBase` with ``batch_size=[num_envs]`` and one sub-Composite
-per agent class (SPEC §2.1). It owns what all four environments share: distinct uniform placement,
-moves that stay on the grid, FOV crops with a boundary channel, the optional one-step-delayed
-communication channel (SPEC §3), team done flags, rendering and per-env seeding. Subclasses implement
-the targets (prey or fire) and the class-specific step.
+per agent class (docs/original.md#shared-mechanics). It owns what all four environments share: distinct
+uniform placement, moves that stay on the grid, FOV crops with a boundary channel, the optional
+one-step-delayed communication channel (docs/original.md#message-channel), team done flags, rendering and
+per-env seeding. Subclasses implement the targets (prey or fire) and the class-specific step.
 
 Internal state, every tensor batched over envs (``B = num_envs``, ``A`` = all agents in env order):
 
@@ -20,8 +20,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
+
+from mixture.errors import InputError
 
 from .presets import SENSING_GROUPS, EnvConfig
 from .rng import StreamRNG
@@ -69,7 +71,7 @@ class GridEnv(EnvBase):
 
     def __init__(self, config: EnvConfig, num_envs: int = 1, device="cpu", seed: int | None = None):
         if not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+            raise InputError(f"num_envs must be a positive integer, got {num_envs!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.config = config
         self.num_envs = B = num_envs
@@ -78,6 +80,10 @@ class GridEnv(EnvBase):
         self.P = N + 2 * v
         self.groups = config.groups
         self.sizes = [config.teams[g] for g in self.groups]
+        #: Group -> agent names (``predator_0``, …), TorchRL's multi-agent convention (VMAS, PettingZoo);
+        #: ``group_map[g][i]`` is row ``i`` of every ``(g, ...)`` entry and the PettingZoo agent name.
+        self.group_map: dict[str, list[str]] = {g: [f"{g}_{i}" for i in range(n)]
+                                                for g, n in zip(self.groups, self.sizes)}
         self.n_agents = A = sum(self.sizes)
         bounds, start = {}, 0
         for g, n in zip(self.groups, self.sizes):
@@ -89,8 +95,6 @@ class GridEnv(EnvBase):
         self.comm_size = config.comm_size
         self.null_message = config.null_message
         dev = self.device
-        self._dx = torch.tensor(ACTION_DX, device=dev)
-        self._dy = torch.tensor(ACTION_DY, device=dev)
         self.rng = StreamRNG(B, dev)
 
         # Agent state.
@@ -198,7 +202,9 @@ class GridEnv(EnvBase):
         obs, act, rew, done = {}, {}, {}, {}
         flags = ("done", "terminated", "truncated")
         for g, n in zip(self.groups, self.sizes):
-            obs[g] = Composite(observation=Unbounded((B, n, cfg.obs_dim(g)), device=dev), shape=(B, n))
+            low, high = self.observation_bounds(g)
+            obs[g] = Composite(observation=Bounded(low.expand(B, n, -1), high.expand(B, n, -1),
+                                                   (B, n, cfg.obs_dim(g)), device=dev), shape=(B, n))
             a = {"action": Categorical(cfg.n_actions(g), shape=(B, n), device=dev)}
             if self.comm_size:
                 a["message"] = Categorical(self.comm_size, shape=(B, n), device=dev)
@@ -209,11 +215,13 @@ class GridEnv(EnvBase):
                 shape=(B, n),
             )
         extra = {
-            "state": Unbounded((B, len(self.groups) + 1, self.N, self.N), device=dev),
+            "state": Bounded(0.0, self.state_high().expand(B, -1, -1, -1),
+                             (B, len(self.groups) + 1, self.N, self.N), device=dev),
             "episode_len": Unbounded((B, 1), dtype=torch.long, device=dev),
             "won": Categorical(2, shape=(B, 1), dtype=torch.bool, device=dev),
         }
         extra.update(self._extra_specs())
+        self._info_keys = tuple(k for k in extra if k != "state")
         self.observation_spec = Composite(obs, **extra, shape=(B,))
         self.action_spec = Composite(act, shape=(B,))
         self.reward_spec = Composite(rew, shape=(B,))
@@ -223,6 +231,28 @@ class GridEnv(EnvBase):
     def _extra_specs(self) -> dict:
         """Extra per-env metrics (name -> spec of shape ``[B, 1]``)."""
         return {}
+
+    def observation_bounds(self, group: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """Elementwise bounds ``(low, high)`` of one agent's ``(group, "observation")``, each
+        ``[obs_dim]`` float32: incoming messages (one-hot) and vision (occupancy) in ``[0, 1]``, ``pos`` in
+        ``[-1, 1]``. The native spec (``Bounded``) and the PettingZoo ``Box`` both use them."""
+        dim = self.config.obs_dim(group)
+        n_msg = (self.n_agents - 1) * self.config.message_dim()
+        low = torch.zeros(dim, dtype=torch.float32)
+        low[n_msg : n_msg + 2] = -1.0
+        return low, torch.ones(dim, dtype=torch.float32)
+
+    def state_high(self) -> torch.Tensor:
+        """Upper bound of ``"state"`` (lower bound 0), ``[n_groups + 1, N, N]`` float32: a group plane counts
+        that group's agents on a cell (agents may share cells), the last plane is 0/1."""
+        high = torch.tensor([*map(float, self.sizes), 1.0], dtype=torch.float32)
+        return high.view(-1, 1, 1).expand(-1, self.N, self.N).contiguous()
+
+    @property
+    def info_keys(self) -> tuple[str, ...]:
+        """Per-env metrics (root entries of shape ``[B, 1]``) written at reset and at every step:
+        ``episode_len``, ``won`` and the family's extras; the PettingZoo view returns them as infos."""
+        return self._info_keys
 
     # ------------------------------------------------------------------ state
     #: Names of the tensors that make up the simulation state (subclasses extend it).
@@ -271,14 +301,6 @@ class GridEnv(EnvBase):
         self.y[idx] = cells[:, : self.n_agents] // self.N
         return cells[:, self.n_agents :]
 
-    def _moved(self, actions: torch.Tensor, x: torch.Tensor, y: torch.Tensor):
-        """Target cell of every action and whether it stays on the grid (``[B, A]`` each)."""
-        nx = x + self._dx[actions]
-        ny = y + self._dy[actions]
-        N = self.N
-        inside = (nx >= 0) & (nx < N) & (ny >= 0) & (ny < N)
-        return nx, ny, inside
-
     def _move_cells(self, cells: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Cell after each action (``[B, k]`` flat cells and actions); a move off the grid stays."""
         return self._move.take(torch.add(actions, cells, alpha=6))
@@ -303,11 +325,11 @@ class GridEnv(EnvBase):
                 if a.shape == (self.num_envs, n, high) and not a.dtype.is_floating_point:
                     a = a.argmax(-1)  # one-hot
                 else:
-                    raise ValueError(f"{(g, key)!r} has shape {list(a.shape)}; expected "
+                    raise InputError(f"{(g, key)!r} has shape {list(a.shape)}; expected "
                                      f"[{self.num_envs}, {n}] (num_envs, n_agents) of ints in "
                                      f"[0, {high - 1}]")
             if a.dtype.is_floating_point or a.dtype == torch.bool:
-                raise ValueError(f"{(g, key)!r} has dtype {a.dtype}; expected an integer dtype (int64) "
+                raise InputError(f"{(g, key)!r} has dtype {a.dtype}; expected an integer dtype (int64) "
                                  f"with values in [0, {high - 1}]")
             parts.append(a.long())
         actions = torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
@@ -326,7 +348,7 @@ class GridEnv(EnvBase):
                 if key == "action":
                     meaning = " (0 up, 1 right, 2 down, 3 left, 4 stay" + (
                         ", 5 capture/extinguish)" if high == 6 else ")")
-                raise ValueError(f"{(g, key)!r} holds {a[bad][0].item()}, out of range; allowed values for "
+                raise InputError(f"{(g, key)!r} holds {a[bad][0].item()}, out of range; allowed values for "
                                  f"group {g!r} are 0..{high - 1}{meaning}")
         raise AssertionError("range check failed but no group holds an out-of-range value")
 
@@ -423,10 +445,6 @@ class GridEnv(EnvBase):
         cells = grid.gather(1, (top.unsqueeze(-1) + self._offsets).view(R, As * self._offsets.numel()))
         bits = (cells.view(R, As, 1, -1) >> self._shifts) & 1  # [R, A_s, C, W]
         return bits.view(R, As, -1).to(torch.float32)
-
-    def _positions(self, rows: torch.Tensor | None = None) -> torch.Tensor:
-        """``pos`` of every agent, ``[R, A, 2]`` = ``(2x/(N-1) - 1, 2y/(N-1) - 1)``."""
-        return torch.nn.functional.embedding(self._cells_of(rows), self._pos_lut)
 
     def _incoming(self, rows: torch.Tensor | None = None) -> torch.Tensor:
         """Other agents' previous messages, ``[R, A, (A-1)*message_dim]``."""
@@ -572,7 +590,7 @@ class GridEnv(EnvBase):
         """Render env ``index``: ``mode="ansi"`` returns a string, ``"rgb_array"`` an RGB ``uint8`` array
         of shape ``[16N, 16N, 3]``."""
         if not 0 <= index < self.num_envs:
-            raise ValueError(f"index must be in [0, {self.num_envs - 1}], got {index}")
+            raise InputError(f"index must be in [0, {self.num_envs - 1}], got {index}")
         N = self.N
         x, y = self.x[index].tolist(), self.y[index].tolist()
         target = self.target[index].view(N, N).cpu().numpy()
@@ -604,7 +622,7 @@ class GridEnv(EnvBase):
                     r0, c0 = y[a] * cs, x[a] * cs
                     img[r0 + 4 : r0 + cs - 3, c0 + 4 : c0 + cs - 3] = self.colors[g]
             return img
-        raise ValueError(f"unknown render mode {mode!r}; allowed: 'ansi', 'rgb_array'")
+        raise InputError(f"unknown render mode {mode!r}; allowed: 'ansi', 'rgb_array'")
 
     def __repr__(self) -> str:
         teams = ", ".join(f"{g}={n}" for g, n in zip(self.groups, self.sizes))

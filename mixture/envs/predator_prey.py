@@ -25,9 +25,6 @@ class PredatorPreyEnv(GridEnv):
         self.target[idx] = False
         self.target[idx.unsqueeze(-1), prey] = True
 
-    def _on_prey(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        return self.target.gather(1, y * self.N + x)
-
     def _move_all(self, actions: torch.Tensor) -> torch.Tensor:
         """Move every agent (one on a prey cell stays); return whether each was on a prey cell before."""
         cells = torch.add(self.x, self.y, alpha=self.N)

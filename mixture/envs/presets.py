@@ -9,6 +9,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from mixture.errors import InputError
+
 #: The env families and, for each, the agent groups in env order (sensing class first).
 FAMILY_GROUPS: dict[str, tuple[str, ...]] = {
     "pp": ("predator",),
@@ -127,25 +129,25 @@ def resolve(name: str, **overrides) -> EnvConfig:
     Raises ``ValueError`` naming the unknown preset / override / bad value and the allowed values.
     """
     if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; allowed presets: {', '.join(PRESETS)}")
+        raise InputError(f"unknown preset {name!r}; allowed presets: {', '.join(PRESETS)}")
     cfg = PRESETS[name]
     teams = dict(cfg.teams)
     changes: dict = {}
     for key, value in overrides.items():
         if key not in OVERRIDES:
-            raise ValueError(f"unknown override {key!r} for preset {name!r}; allowed overrides: "
+            raise InputError(f"unknown override {key!r} for preset {name!r}; allowed overrides: "
                              f"{', '.join(OVERRIDES)}")
         if key in _TEAM_OVERRIDES:
             group = key[2:]
             if group not in teams:
-                raise ValueError(f"override {key!r} does not apply to preset {name!r} (groups: "
+                raise InputError(f"override {key!r} does not apply to preset {name!r} (groups: "
                                  f"{', '.join(teams)})")
             _check_int(key, value, 1, 10)
             teams[group] = int(value)
         elif key in ("n_prey", "n_fires"):
             wanted = "n_prey" if cfg.family in ("pp", "pcp") else "n_fires"
             if key != wanted:
-                raise ValueError(f"override {key!r} does not apply to preset {name!r}; use {wanted!r}")
+                raise InputError(f"override {key!r} does not apply to preset {name!r}; use {wanted!r}")
             _check_int(key, value, 1, 10_000)
             changes["n_targets"] = int(value)
         elif key == "max_steps":
@@ -159,7 +161,7 @@ def resolve(name: str, **overrides) -> EnvConfig:
             changes[key] = int(value)
         elif key == "fire_propagation_period":
             if cfg.family != "simple_fc":
-                raise ValueError(f"override 'fire_propagation_period' applies only to fc-human-* presets,"
+                raise InputError(f"override 'fire_propagation_period' applies only to fc-human-* presets,"
                                  f" not {name!r}")
             if value is not None:
                 _check_int(key, value, 1, 1_000_000)
@@ -170,18 +172,18 @@ def resolve(name: str, **overrides) -> EnvConfig:
             changes[key] = value
         elif key == "null_message":
             if not isinstance(value, bool):
-                raise ValueError(f"null_message must be True or False, got {value!r}")
+                raise InputError(f"null_message must be True or False, got {value!r}")
             changes[key] = value
     new = dataclasses.replace(cfg, teams=teams, **changes)
     n_cells = new.map_size**2
     if new.n_agents + new.n_targets > n_cells:
-        raise ValueError(f"{new.n_agents} agents + {new.n_targets} targets do not fit on a "
+        raise InputError(f"{new.n_agents} agents + {new.n_targets} targets do not fit on a "
                          f"{new.map_size}x{new.map_size} grid (placement needs distinct cells)")
     if new.null_message and not new.comm_size:
-        raise ValueError("null_message=True needs comm_size (e.g. comm_size=26)")
+        raise InputError("null_message=True needs comm_size (e.g. comm_size=26)")
     return new
 
 
 def _check_int(key, value, lo, hi):
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{key} must be an integer in [{lo}, {hi}], got {value!r}")
+        raise InputError(f"{key} must be an integer in [{lo}, {hi}], got {value!r}")

@@ -6,7 +6,8 @@
 * :mod:`.messages` — the 26-message withComm menu;
 * :mod:`.recording` — crash-safe JSON-lines recordings;
 * :mod:`.convert` — recordings -> demonstration datasets (:func:`mixture.data.save_demos` format);
-* :mod:`.replay` — step through a recorded game.
+* :mod:`.replay` — step through a recorded game;
+* :mod:`.autopilot` — synthetic participants (:class:`~.autopilot.FairPlayer`, :func:`~.autopilot.simulate`).
 
 pygame (the ``ui`` extra) is imported only to draw.
 """

@@ -41,6 +41,7 @@ import torch
 from tensordict import TensorDict
 
 from mixture.envs.fire_commander import FIRE_REWARD, SOURCE_BONUS
+from mixture.errors import InputError
 
 from ._state import (
     EXTINGUISH,
@@ -138,7 +139,7 @@ def recording_to_transitions(rec: Recording, *, comm: bool | None = None,
     if comm is None:
         comm = rec.condition == "withcomm"
     if comm and rec.condition != "withcomm":
-        raise ValueError(f"{rec.path}: a noComm recording has no messages (comm=True needs withComm)")
+        raise InputError(f"{rec.path}: a noComm recording has no messages (comm=True needs withComm)")
     rep = replay_recording(rec, check=check)
     A = rec.n_agents
     turns = rec.turns
@@ -213,15 +214,19 @@ def recording_to_transitions(rec: Recording, *, comm: bool | None = None,
 
 def select_recordings(paths, *, level: str | None = None, condition: str | None = None,
                       include_practice: bool = False, include_incomplete: bool = False,
-                      wins_only: bool = False) -> tuple[list[Recording], list[tuple[str, str]]]:
+                      wins_only: bool = False,
+                      strict: bool = False) -> tuple[list[Recording], list[tuple[str, str]]]:
     """Read the recordings under ``paths`` and keep those that match.
 
-    Returns ``(kept, [(file, why it was skipped)])``."""
+    Returns ``(kept, [(file, why it was skipped)])``. An unreadable file is skipped (``"unreadable: ..."``),
+    or, with ``strict``, raises its :class:`RecordingError`."""
     kept, skipped = [], []
     for p in find_recordings(paths):
         try:
             rec = read_recording(p)
         except RecordingError as err:
+            if strict:
+                raise
             skipped.append((str(p), f"unreadable: {err}"))
             continue
         lv = rec.level
@@ -246,8 +251,15 @@ def select_recordings(paths, *, level: str | None = None, condition: str | None 
 def convert_recordings(paths, out: str | os.PathLike | None = None, *, level: str | None = None,
                        condition: str | None = None, comm: bool | None = None, include_practice: bool = False,
                        include_incomplete: bool = False, wins_only: bool = False, overwrite: bool = False,
-                       check: bool = True) -> tuple[TensorDict, dict]:
+                       check: bool = True, strict: bool = False) -> tuple[TensorDict, dict]:
     """Convert recordings (files or directories) into one demonstration dataset.
+
+    **Batch policy (one rule):** a recording that cannot be used — unreadable (not a recording, damaged
+    header or line) or inconsistent (the env does not reproduce it) — is skipped and reported, like the
+    recordings the filters leave out: every skipped file is in the returned metadata's
+    ``meta["human"]["skipped"]`` with its reason (and printed by ``mixture convert-recordings``). With
+    ``strict`` the first unusable recording raises its :class:`RecordingError` instead. If nothing is left to
+    convert the call raises, naming the skipped files (a :class:`RecordingError` when some were unusable).
 
     Keeps the recordings of ``level`` (``easy``/``moderate``/``hard``; ``practice`` rounds with
     ``include_practice``) and ``condition``; all kept recordings must play the same preset and, with
@@ -261,30 +273,42 @@ def convert_recordings(paths, out: str | os.PathLike | None = None, *, level: st
 
     recs, skipped = select_recordings(paths, level=level, condition=condition,
                                       include_practice=include_practice,
-                                      include_incomplete=include_incomplete, wins_only=wins_only)
-    if not recs:
+                                      include_incomplete=include_incomplete, wins_only=wins_only,
+                                      strict=strict)
+
+    def nothing_left(what: str) -> Exception:
         why = "; ".join(f"{Path(f).name}: {w}" for f, w in skipped[:10]) or "no *.jsonl files"
-        raise ValueError(f"no recording to convert ({why})")
+        unusable = any(w.startswith(("unreadable", "inconsistent")) for _, w in skipped)
+        return (RecordingError if unusable else InputError)(f"{what} ({why})")
+
+    if not recs:
+        raise nothing_left("no recording to convert")
     presets = sorted({r.header["preset"] for r in recs})
     if len(presets) > 1:
-        raise ValueError(f"recordings of several presets ({', '.join(presets)}): pick one with --level")
+        raise InputError(f"recordings of several presets ({', '.join(presets)}): pick one with --level")
     preset = presets[0]
     conds = sorted({r.condition for r in recs})
     if comm is None:
         if len(conds) > 1:
-            raise ValueError("recordings of both conditions (nocomm and withcomm): pick one with --mode, or "
+            raise InputError("recordings of both conditions (nocomm and withcomm): pick one with --mode, or "
                              "mix their actions with --no-messages")
         comm = conds == ["withcomm"]
     if comm and conds != ["withcomm"]:
-        raise ValueError("messages need withComm recordings only (pick --mode withcomm, or drop messages)")
+        raise InputError("messages need withComm recordings only (pick --mode withcomm, or drop messages)")
     episodes, summaries = [], []
     for rec in recs:
-        td, info = recording_to_transitions(rec, comm=comm, check=check)
+        try:
+            td, info = recording_to_transitions(rec, comm=comm, check=check)
+        except RecordingError as err:
+            if strict:
+                raise
+            skipped.append((str(rec.path), f"inconsistent: {err}"))
+            continue
         summaries.append(info)
         if td is not None:
             episodes.append(td)
     if not episodes:
-        raise ValueError("no recording has a complete round of turns")
+        raise nothing_left("no recording has a complete round of turns")
     lengths = torch.tensor([e.shape[0] for e in episodes])
     data = torch.cat(episodes)
     data.set(EPISODE_KEY, torch.repeat_interleave(torch.arange(len(episodes)), lengths))
@@ -306,6 +330,6 @@ def convert_recordings(paths, out: str | os.PathLike | None = None, *, level: st
     try:
         path = save_demos(data, out, meta=meta, overwrite=overwrite)
     except FileExistsError as err:
-        raise ValueError(str(err)) from None
+        raise InputError(str(err)) from None
     loaded = load_demos(path, cfg)
     return loaded, meta

@@ -23,6 +23,8 @@ import os
 import time
 from pathlib import Path
 
+from mixture.errors import InputError
+
 from . import messages as msgs
 from ._state import (
     EXTINGUISH,
@@ -76,8 +78,10 @@ class FireCommanderGame:
         out_dir: directory of the recording (none is written when ``None``).
         clock: a callable returning seconds (default ``time.monotonic``); every method taking ``now``
             defaults to ``clock()``.
-        spread_period_s: override the level's spread period (seconds between fire spreads).
+        spread_period_s: override the level's spread period of ``condition`` (seconds between fire spreads).
         instructions: start on the instructions screen (a key starts the round); else start at once.
+        player: who plays, written to the recording's header as ``"player"``: a synthetic participant's
+            settings (:func:`mixture.human.autopilot.simulate`), or ``None`` for a person (``"human"``).
 
     Phases: ``"instructions"`` → (``"menu"`` →) ``"move"`` per turn → ``"over"``; :attr:`closed` becomes
     True when the player leaves the end screen (or quits).
@@ -85,14 +89,15 @@ class FireCommanderGame:
 
     def __init__(self, level: str | Level = "easy", condition: str = "nocomm", *, seed: int | None = None,
                  participant: str = "anon", out_dir: str | os.PathLike | None = None, clock=time.monotonic,
-                 spread_period_s: float | None = None, instructions: bool = True):
+                 spread_period_s: float | None = None, instructions: bool = True, player: dict | None = None):
         if condition not in CONDITIONS:
-            raise ValueError(f"unknown condition {condition!r}; allowed: {', '.join(CONDITIONS)}")
-        self.level = get_level(level).with_period(spread_period_s)
+            raise InputError(f"unknown condition {condition!r}; allowed: {', '.join(CONDITIONS)}")
+        self.level = get_level(level).for_condition(condition).with_period(spread_period_s)
         self.condition = condition
         self.with_comm = condition == "withcomm"
         self.seed = new_seed() if seed is None else int(seed)
         self.participant = str(participant)
+        self.player = dict(player) if player is not None else {"kind": "human"}
         self.out_dir = None if out_dir is None else Path(out_dir)
         self.clock = clock
         self.env = make_game_env(self.level.preset, self.seed)
@@ -149,7 +154,14 @@ class FireCommanderGame:
 
     @property
     def round(self) -> int:
+        """The current team round, 0-based (complete rounds so far)."""
         return self.turn // self.A
+
+    @property
+    def rounds_played(self) -> int:
+        """Rounds begun: complete rounds plus a partial last one. The screen, the end record's ``n_rounds``
+        and a converted won or lost game (its partial last round padded with stays) all count this."""
+        return -(-self.turn // self.A)
 
     @property
     def current_agent(self) -> dict:
@@ -243,6 +255,7 @@ class FireCommanderGame:
             "preset": self.level.preset, "map_size": cfg.map_size, "vision": cfg.vision,
             "teams": dict(cfg.teams), "n_fires": cfg.n_targets, "spread_period_s": self.level.spread_period_s,
             "score_rate": self.level.rate, "agents": self.agents, "started_at": started,
+            "player": self.player,
             "clock": getattr(self.clock, "__name__", type(self.clock).__name__),
             "initial_found": found, "initial_score": self.score.value(now), "initial_state": self._state(),
         })
@@ -258,18 +271,29 @@ class FireCommanderGame:
         else:
             self.phase = "move"
 
-    def _end(self, outcome: str, now: float) -> None:
+    def _end(self, outcome: str, now: float, error: str | None = None) -> None:
         self.outcome = outcome
         self.t_end = now
         self.final_score = self.score.value(now)
         self.phase = "over"
-        self._write({
+        record = {
             "type": "end", "outcome": outcome, "t_end": now - self.t0, "final_score": self.final_score,
-            "n_turns": self.turn, "n_rounds": self.round, "n_spreads": self.n_spreads,
-            "score_terms": self.score.as_dict(now), "ended_at": _now_iso(), "final_state": self._state(),
-        })
+            "n_turns": self.turn, "n_rounds": self.rounds_played, "n_complete_rounds": self.round,
+            "n_spreads": self.n_spreads, "score_terms": self.score.as_dict(now), "ended_at": _now_iso(),
+            "final_state": self._state(),
+        }
+        if error is not None:
+            record["error"] = error
+        self._write(record)
         if self.writer is not None:
             self.writer.close()
+
+    def abort(self, error: str, now: float | None = None) -> None:
+        """End a game that is still being played because the program failed (``error`` says how): the
+        recording gets its end record (outcome ``quit``, with ``error``), so nothing played is lost."""
+        if self.playing:
+            self._end("quit", self._now(now), error=str(error))
+        self.closed = True
 
     def quit(self, now: float | None = None) -> None:
         """Leave the game (Esc / window closed): recorded as outcome ``quit`` if the round had started."""
@@ -425,68 +449,139 @@ INSTRUCTIONS = [
     "- When you find a fire its location stays known, but if it spreads you will not see the new "
     "cells unless a Quadcopter is watching that area.",
     "- Your score starts at 100 and falls with time; -0.2 per existing firespot (at every spread), +0.2 per "
-    "found firespot, +0.5 per firespot put out, -0.1 per use of the extinguisher.",
+    "found firespot, +0.5 per firespot put out, -0.1 per use of the extinguisher. It turns red below 60: "
+    "close to 50, where the game ends.",
     "- Once all firespots are out the game ends. If your score drops below 50 the game ends automatically.",
     "",
-    "Controls: the current robot has a downward arrow on top; after its move the arrow passes to the next "
-    "robot. Arrow keys move it, Enter makes it stay, left or right Ctrl puts out a fire.",
+    "Controls: the current robot has a downward arrow on top (and a yellow frame); after its move the arrow "
+    "passes to the next robot. Arrow keys move it, Enter makes it stay, left or right Ctrl puts out a fire.",
 ]
 INSTRUCTIONS_COMM = [
     "withComm: before each move a message menu pops up. Choose a message for the current robot with the "
-    "number keys (options 1-6 then ask for a quadrant 1-4). Any other key selects 8 (Null). Choose the "
-    "message based on what the robot sees (shown beside the menu). The fire keeps spreading meanwhile.",
+    "number keys (options 1-6 then ask for a quadrant 1-4, the numbers on the map). Any other key selects 8 "
+    "(Null). Choose the message based on what the robot sees (shown beside the menu). The fire keeps "
+    "spreading meanwhile.",
 ]
+#: The controls the side panel lists while a game is played (the replay lists :data:`REPLAY_KEYS`).
+CONTROLS = ["Arrow keys: move the current robot · Enter: stay · Esc: quit",
+            "Left/Right Ctrl: put out a fire (a ground robot on a found fire)"]
+CONTROLS_COMM = ["Keys 1-8: the message (options 1-6: then 1-4, the quadrant)"]
 
 COLORS = {
     "bg": (238, 235, 226), "field": (206, 224, 178), "line": (170, 186, 150), "fov": (70, 130, 230),
     "fire": (232, 72, 28), "fire_core": (255, 200, 40), "fire_old": (176, 70, 40), "hidden": (255, 160, 160),
     "quad": (40, 96, 200), "robot": (128, 80, 40), "arrow": (250, 210, 20), "text": (30, 30, 30),
     "muted": (110, 110, 110), "panel": (250, 248, 242), "bad": (200, 40, 30), "good": (30, 140, 60),
-    "outside": (90, 90, 90), "quadrant": (120, 140, 100),
+    "outside": (90, 90, 90), "quadrant": (90, 110, 70), "outline": (20, 20, 20), "rule": (215, 208, 192),
 }
 
 
-class GameView:
-    """Draws a :class:`FireCommanderGame` on a pygame surface (the display, or an off-screen one).
+def robot_label(info: dict) -> str:
+    """The short name drawn on a robot: ``Q1…`` quadcopters, ``R1…`` ground robots (quadrants are numbers)."""
+    return ("Q" if info["group"] == "perception" else "R") + str(info["index"] + 1)
 
-    ``reveal_all`` also draws hidden fires (the replay's "truth" view).
+
+class GameView:
+    """Draws a :class:`FireCommanderGame` with pygame.
+
+    Everything is drawn on an off-screen canvas of a fixed size (:attr:`surface`); :meth:`present` shows it
+    in the window scaled to the window's size, so a window that a window manager resized (whatever its size
+    hints said) gets a scaled picture instead of a stale display surface. ``reveal_all`` also draws hidden
+    fires (the replay's "truth" view); ``controls`` replaces the key list of the side panel and ``end_hint``
+    the last line of the end overlay (the replay's keys). After each :meth:`draw`, :attr:`texts` holds
+    ``(text, rect)`` of every text drawn, :attr:`arrow` the turn arrow's polygon and :attr:`fire_badges` the
+    fire badges drawn over robots (for tests).
     """
 
-    PANEL_W = 420
+    PANEL_W = 460
     MARGIN = 16
     TOP = 40
+    MIN_HEIGHT = 700
+    #: The map's size budget: cells of ``GRID_PX // N`` pixels, within [MIN_CELL, MAX_CELL].
+    GRID_PX, MIN_CELL, MAX_CELL = 600, 34, 72
 
     def __init__(self, game: FireCommanderGame, *, display: bool = True, reveal_all: bool = False,
-                 caption: str = "FireCommander"):
+                 caption: str = "FireCommander", controls: list[str] | None = None,
+                 end_hint: str = "Press Enter to exit"):
         self.pg = pg = require_pygame()
         pg.display.init()  # no audio: the game is silent
         pg.font.init()
         self.game = game
         self.reveal_all = reveal_all
+        self.controls = controls
+        self.end_hint = end_hint
         N = game.N
-        self.cs = max(28, min(72, 600 // N))
+        self.cs = max(self.MIN_CELL, min(self.MAX_CELL, self.GRID_PX // N))
         self.grid_w = N * self.cs
         self.width = self.MARGIN * 2 + self.grid_w + 24 + self.PANEL_W
-        self.height = max(self.TOP + self.grid_w + self.MARGIN + 24, 660)
+        self.height = max(self.TOP + self.grid_w + self.MARGIN + 24, self.MIN_HEIGHT)
+        self.surface = pg.Surface((self.width, self.height), 0, 32)  # the canvas
+        self.window = None
+        self.resizes = 0
         if display:
-            self.surface = pg.display.set_mode((self.width, self.height))
+            self.window = pg.display.set_mode((self.width, self.height), pg.RESIZABLE)
             pg.display.set_caption(caption)
-        else:
-            self.surface = pg.Surface((self.width, self.height))
         self.fonts = {k: pg.font.Font(None, s) for k, s in
                       {"small": 20, "body": 24, "label": 22, "big": 56, "title": 36, "head": 28}.items()}
+        self._label_fonts: dict[int, object] = {}
+        self.texts: list[tuple[str, object]] = []
+        self.arrow: list[tuple[float, float]] | None = None
+        self.fire_badges: list[tuple[tuple[int, int], object]] = []  # (cell, rect) of fires under robots
+        self.panel_rect = pg.Rect(self.MARGIN + self.grid_w + 16, 8, self.PANEL_W, self.height - 16)
 
-    # -------------------------------------------------------------- events
+    # -------------------------------------------------------------- events and the window
     def poll(self) -> list[str]:
-        """Key names of the pending pygame events (``"quit"`` for a closed window)."""
+        """Key names of the pending pygame events (``"quit"`` for a closed window); a resized window is
+        handled here (:meth:`resize`)."""
         pg = self.pg
         out = []
+        resized = (pg.VIDEORESIZE, getattr(pg, "WINDOWSIZECHANGED", pg.VIDEORESIZE))
         for ev in pg.event.get():
             if ev.type == pg.QUIT:
                 out.append("quit")
             elif ev.type == pg.KEYDOWN:
                 out.append(key_name(pg, ev.key))
+            elif ev.type in resized:
+                size = getattr(ev, "size", None) or (getattr(ev, "x", 0), getattr(ev, "y", 0))
+                self.resize(size)
         return out
+
+    def resize(self, size) -> None:
+        """The window now has ``size``: take a display surface of that size (the old one is no longer valid).
+        The canvas keeps its size; :meth:`present` scales it to the window."""
+        if self.window is None:
+            return
+        w, h = max(160, int(size[0])), max(120, int(size[1]))
+        current = self.pg.display.get_surface()
+        if current is not None and current.get_size() == (w, h) and self.resizes:
+            return  # the echo of a resize already handled
+        self.window = self.pg.display.set_mode((w, h), self.pg.RESIZABLE)
+        self.resizes += 1
+
+    def present(self) -> None:
+        """Show the canvas in the window: as is at its own size, else scaled to fit (aspect kept)."""
+        pg = self.pg
+        if self.window is None:
+            return
+        try:
+            win = pg.display.get_surface()
+            if win is None:
+                return
+            ww, wh = win.get_size()
+            if (ww, wh) == (self.width, self.height):
+                win.blit(self.surface, (0, 0))
+            else:
+                k = min(ww / self.width, wh / self.height)
+                size = (max(1, int(self.width * k)), max(1, int(self.height * k)))
+                win.fill(COLORS["bg"])
+                scaled = pg.transform.smoothscale(self.surface, size)
+                win.blit(scaled, ((ww - size[0]) // 2, (wh - size[1]) // 2))
+            pg.display.flip()
+        except pg.error:
+            # The window's surface went stale under us (a resize without an event): take a fresh one; the
+            # next frame is shown in it.
+            get = getattr(pg.display, "get_window_size", None)
+            self.resize(get() if get else (self.width, self.height))
 
     # -------------------------------------------------------------- drawing helpers
     def _text(self, text, pos, font="body", color=None, center=False):
@@ -497,6 +592,7 @@ class GameView:
         else:
             rect.topleft = pos
         self.surface.blit(img, rect)
+        self.texts.append((str(text), rect))
         return rect
 
     def _wrapped(self, text, x, y, width, font="body", color=None, gap=3):
@@ -515,6 +611,21 @@ class GameView:
             self._text(line, (x, y), font, color)
             y += f.get_linesize() + gap
         return y
+
+    def _label(self, text, center, size):
+        """A robot's name: white with a dark outline, readable on any background and on the 20x20 map."""
+        if not text:
+            return
+        px = max(16, min(26, int(size * 0.6)))
+        font = self._label_fonts.get(px)
+        if font is None:
+            font = self._label_fonts[px] = self.pg.font.Font(None, px)
+        dark = font.render(text, True, COLORS["outline"])
+        rect = dark.get_rect(center=center)
+        for dx, dy in ((-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)):
+            self.surface.blit(dark, rect.move(dx, dy))
+        self.surface.blit(font.render(text, True, (255, 255, 255)), rect)
+        self.texts.append((text, rect))
 
     def cell_rect(self, x, y):
         return self.pg.Rect(self.MARGIN + x * self.cs, self.TOP + y * self.cs, self.cs, self.cs)
@@ -538,7 +649,7 @@ class GameView:
             pg.draw.line(s, COLORS["quad"], (cx, cy), end, max(2, size // 12))
             pg.draw.circle(s, COLORS["quad"], (int(end[0]), int(end[1])), max(3, int(r * 0.35)), 2)
         pg.draw.circle(s, COLORS["quad"], (cx, cy), max(4, int(r * 0.45)))
-        self._text(label, (cx, cy), "small" if size < 40 else "label", (255, 255, 255), center=True)
+        self._label(label, (cx, cy), size)
 
     def _robot(self, center, size, label):
         pg, s = self.pg, self.surface
@@ -549,15 +660,34 @@ class GameView:
         for wx in (body.left + w * 0.22, body.right - w * 0.22):
             pg.draw.circle(s, (40, 40, 40), (int(wx), body.bottom), max(3, size // 9))
         pg.draw.rect(s, COLORS["robot"], body, border_radius=max(2, size // 10))
-        self._text(label, (cx, cy), "small" if size < 40 else "label", (255, 255, 255), center=True)
+        self._label(label, (cx, cy), size)
 
-    def _arrow(self, rect):
-        pg = self.pg
-        w = rect.width
-        tip = (rect.centerx, rect.top + 2)
-        pts = [(tip[0] - w * 0.25, tip[1] - w * 0.42), (tip[0] + w * 0.25, tip[1] - w * 0.42), tip]
-        pg.draw.polygon(self.surface, COLORS["arrow"], pts)
-        pg.draw.polygon(self.surface, (60, 50, 0), pts, 2)
+    def _arrow(self, slot):
+        """The turn arrow, inside the current robot's own cell (or its share of a shared cell), above it."""
+        w, h = slot.width, slot.height
+        tip = (slot.centerx, slot.top + h * 0.30)
+        pts = [(slot.centerx - w * 0.15, slot.top + h * 0.05), (slot.centerx + w * 0.15, slot.top + h * 0.05),
+               tip]
+        self.pg.draw.polygon(self.surface, COLORS["arrow"], pts)
+        self.pg.draw.polygon(self.surface, (60, 50, 0), pts, 2)
+        self.arrow = pts
+
+    @staticmethod
+    def grid_side(k: int) -> int:
+        """Sub-cells per side when ``k`` robots share a cell: ceil(sqrt(k))."""
+        m = 1
+        while m * m < k:
+            m += 1
+        return m
+
+    def slots(self, agents: list[int], rect) -> list:
+        """The share of cell ``rect`` of each robot in it: the whole cell for one robot, else a ceil(sqrt(k))
+        grid of sub-cells."""
+        k = len(agents)
+        m = self.grid_side(k)
+        side = rect.width // m
+        return [self.pg.Rect(rect.left + (i % m) * side, rect.top + (i // m) * side, side, side)
+                for i in range(k)]
 
     # -------------------------------------------------------------- the map
     def draw_map(self):
@@ -580,57 +710,82 @@ class GameView:
                          (self.MARGIN + i * cs, self.TOP + self.grid_w))
             pg.draw.line(s, COLORS["line"], (self.MARGIN, self.TOP + i * cs),
                          (self.MARGIN + self.grid_w, self.TOP + i * cs))
-        # Quadrants (the message menu refers to them).
-        mid = self.grid_w // 2
+        # Quadrants, numbered 1-4 as in the messages (robots are Q1.. and R1..; quadrants are "quadrant q").
+        # On an odd map the middle column / row belongs to the right / bottom half (messages.quadrant_of).
+        mid = (N // 2) * cs
         for k in range(0, self.grid_w, 10):
             pg.draw.line(s, COLORS["quadrant"], (self.MARGIN + mid, self.TOP + k),
                          (self.MARGIN + mid, self.TOP + min(k + 5, self.grid_w)), 2)
             pg.draw.line(s, COLORS["quadrant"], (self.MARGIN + k, self.TOP + mid),
                          (self.MARGIN + min(k + 5, self.grid_w), self.TOP + mid), 2)
         for q, (qx, qy) in {1: (0, 0), 2: (1, 0), 3: (0, 1), 4: (1, 1)}.items():
-            self._text(f"Q{q}", (self.MARGIN + qx * mid + 4, self.TOP + qy * mid + 3), "small",
+            self._text(f"quadrant {q}", (self.MARGIN + qx * mid + 4, self.TOP + qy * mid + 3), "small",
                        COLORS["quadrant"])
         # Fires: found ones (bright in view, darker out of view); hidden ones only in the truth view.
         visible = g.visible_cells()
         burning = g.burning()
+        drawn: dict[int, tuple] = {}
         for c in sorted(burning | g.known):
             x, y = c % N, c // N
             r = self.cell_rect(x, y).inflate(-cs * 0.2, -cs * 0.2)
             if c in g.known:
-                self._fire(r, COLORS["fire"] if c in visible else COLORS["fire_old"], core=c in visible)
+                drawn[c] = (COLORS["fire"] if c in visible else COLORS["fire_old"], c in visible)
             elif self.reveal_all:
-                self._fire(r, COLORS["hidden"], core=False)
-        # Robots (several in one cell share it).
+                drawn[c] = (COLORS["hidden"], False)
+            if c in drawn:
+                self._fire(r, *drawn[c])
+        # Robots (several in one cell share it); the current one is framed, with the arrow above it.
+        self.arrow = None
+        self.fire_badges = []
         by_cell: dict[tuple, list[int]] = {}
         for a in range(g.A):
             by_cell.setdefault(g.agent_cell(a), []).append(a)
+        current = g.current if g.playing else None
         for (x, y), group in by_cell.items():
             rect = self.cell_rect(x, y)
-            k = len(group)
-            size = cs if k == 1 else cs // 2
-            for i, a in enumerate(group):
-                if k == 1:
-                    center = rect.center
-                else:
-                    center = (rect.left + (i % 2) * size + size // 2,
-                              rect.top + ((i // 2) % 2) * size + size // 2)
+            slots = self.slots(group, rect)
+            for a, slot in zip(group, slots):
                 info = g.agents[a]
-                label = ("Q" if info["group"] == "perception" else "R") + str(info["index"] + 1)
-                if info["group"] == "perception":
-                    self._quadcopter(center, int(size * 0.9), label)
+                if a == current:
+                    pg.draw.rect(s, COLORS["arrow"], slot.inflate(-2, -2), 3, border_radius=4)
+                    size, center = int(slot.width * 0.68), (slot.centerx, slot.top + int(slot.height * 0.62))
                 else:
-                    self._robot(center, int(size * 0.9), label)
-        if g.playing:
-            x, y = g.agent_cell(g.current)
-            self._arrow(self.cell_rect(x, y))
+                    size, center = int(slot.width * 0.9), slot.center
+                draw = self._quadcopter if info["group"] == "perception" else self._robot
+                draw(center, size, robot_label(info))
+                if a == current:
+                    self._arrow(slot)
+            # A fire under robots stays visible: a badge in a free share of the cell (or the top-right
+            # corner under one robot), or a fire-coloured frame when every share is taken.
+            c = y * N + x
+            if c in drawn:
+                color, core = drawn[c]
+                m = self.grid_side(len(group))
+                if len(group) == 1:
+                    side = int(cs * 0.36)
+                    badge = pg.Rect(rect.right - side, rect.top, side, side)
+                elif m * m > len(group):
+                    side = rect.width // m
+                    badge = pg.Rect(rect.left + (m - 1) * side, rect.top + (m - 1) * side, side, side)
+                else:
+                    badge = None
+                if badge is not None:
+                    pg.draw.rect(s, COLORS["field"], badge)
+                    pg.draw.rect(s, COLORS["outline"], badge, 1)
+                    self._fire(badge, color, core=core)
+                    self.fire_badges.append(((x, y), badge))
+                else:
+                    pg.draw.rect(s, color, rect, 3)
         pg.draw.rect(s, (60, 70, 50), field, 2)
 
     # -------------------------------------------------------------- panel
     def draw_panel(self, now):
         g, pg = self.game, self.pg
         x0 = self.MARGIN + self.grid_w + 24
-        w = self.PANEL_W
-        pg.draw.rect(self.surface, COLORS["panel"], pg.Rect(x0 - 8, 8, w, self.height - 16), border_radius=8)
+        w = self.PANEL_W - 16
+        panel = self.panel_rect
+        pg.draw.rect(self.surface, COLORS["panel"], panel, border_radius=8)
+        bottom = panel.bottom - 8
         y = 16
         self._text("FireCommander", (x0, y), "title")
         y += 36
@@ -638,89 +793,133 @@ class GameView:
         self._text(f"Level: {g.level.name.capitalize()}    Condition: {cond}", (x0, y), "body",
                    COLORS["muted"])
         y += 30
-        score = g.score_value(now)
-        color = COLORS["bad"] if score < 60 else COLORS["text"]
-        self._text(f"Score {score:6.1f}", (x0, y), "big", color)
-        y += 50
-        rounds = -(-g.turn // g.A) if g.phase == "over" else g.round + 1
-        self._text(f"time {g.elapsed(now):5.1f} s   round {rounds}   fire spreads every "
+        y = self.draw_score(x0, y, now)
+        self._text(f"time {g.elapsed(now):5.1f} s   round {self.round_shown()}   fire spreads every "
                    f"{g.level.spread_period_s:g} s", (x0, y), "small", COLORS["muted"])
-        y += 26
-        if g.phase == "menu":
-            self.draw_menu(x0, y, w - 16)
-            return
+        y += 24
+        pg.draw.line(self.surface, COLORS["rule"], (x0, y), (x0 + w, y))
+        y += 8
         if g.playing:
-            self._text(f"Turn: {g.current_agent['name']}", (x0, y), "head")
-            y += 30
-        if g.hint:
-            y = self._wrapped(g.hint, x0, y, w - 16, "small", COLORS["muted"])
-        y += 10
-        lines = ["Arrow keys: move the current robot", "Enter: stay", "Left/Right Ctrl: put out a fire",
-                 "(ground robot on a found firespot)", "Esc: quit"]
-        for line in lines:
-            self._text(line, (x0, y), "small")
-            y += 20
-        y += 12
-        self._legend(x0, y)
-        if g.with_comm and g.last_messages and g.turn:
-            y += 120
-            self._text("Last messages:", (x0, y), "small", COLORS["muted"])
-            y += 20
-            for a in range(g.A):
-                m = g.last_messages[a]
-                if m != msgs.NULL_MESSAGE:
-                    y = self._wrapped(f"{g.agents[a]['name']}: {msgs.message_text(m)}", x0, y, w - 16,
-                                      "small")
+            self._text(f"Turn: {g.current_agent['name']} ({robot_label(g.current_agent)})", (x0, y), "head")
+            y += 28
+        if g.phase == "menu":
+            y = self.draw_menu(x0, y, w)
+        elif g.hint:
+            y = self._wrapped(g.hint, x0, y, w, "small", COLORS["muted"])
+        if g.with_comm:
+            y = self.draw_comm(x0, y + 6, w, bottom - self.controls_height(w))
+        y = self.draw_controls(x0, y + 8, w)
+        if y + self.LEGEND_H <= bottom:
+            self._legend(x0, y + 6)
+
+    def round_shown(self) -> int:
+        """The round the panel shows: the current one while playing, the rounds played once it is over."""
+        g = self.game
+        return g.rounds_played if g.phase == "over" else g.round + 1
+
+    def draw_score(self, x0, y, now) -> int:
+        """The live score with what it means beside it; red (with the reason) close to the floor of 50."""
+        from .score import FLOOR, WARN, format_score
+
+        score = self.game.score_value(now)
+        near = score < WARN
+        r = self._text(f"Score {format_score(score)}", (x0, y), "big",
+                       COLORS["bad"] if near else COLORS["text"])
+        if near:
+            lines, color = [f"red: close to {FLOOR:g}!", f"the round is lost below {FLOOR:g}"], COLORS["bad"]
+        else:
+            lines, color = ["starts at 100, falls with time and", "with every burning cell at a spread;",
+                            f"the round is lost below {FLOOR:g}"], COLORS["muted"]
+        for i, line in enumerate(lines):
+            self._text(line, (r.right + 12, y + 2 + 15 * i), "small", color)
+        return y + 50
+
+    def controls_lines(self) -> list[str]:
+        if self.controls is not None:
+            return list(self.controls)
+        return CONTROLS + (CONTROLS_COMM if self.game.with_comm else [])
+
+    def controls_height(self, w) -> int:
+        f = self.fonts["small"]
+        rows = sum(f.size(line)[0] // max(1, w) + 1 for line in self.controls_lines())
+        return 8 + rows * (f.get_linesize() + 2)
+
+    def draw_controls(self, x0, y, w) -> int:
+        self.pg.draw.line(self.surface, COLORS["rule"], (x0, y - 4), (x0 + w, y - 4))
+        for line in self.controls_lines():
+            y = self._wrapped(line, x0, y, w, "small", gap=2)
+        return y
+
+    LEGEND_H = 92
 
     def _legend(self, x0, y):
         cs = 26
         self._quadcopter((x0 + cs // 2, y + cs // 2), cs, "")
-        self._text("Quadcopter (perception): sees its shaded area", (x0 + cs + 8, y + 5), "small")
+        self._text("Quadcopter Q1.. (perception): sees its shaded area", (x0 + cs + 8, y + 5), "small")
         y += cs + 4
         self._robot((x0 + cs // 2, y + cs // 2), cs, "")
-        self._text("Ground robot (action): puts out fires", (x0 + cs + 8, y + 5), "small")
+        self._text("Ground robot R1.. (action): puts out fires", (x0 + cs + 8, y + 5), "small")
         y += cs + 4
         self._fire(self.pg.Rect(x0, y, cs, cs), COLORS["fire"])
         self._text("fire in view", (x0 + cs + 8, y + 5), "small")
         self._fire(self.pg.Rect(x0 + 140, y, cs, cs), COLORS["fire_old"], core=False)
         self._text("found, out of view", (x0 + 140 + cs + 8, y + 5), "small")
 
-    def draw_menu(self, x0, y, w):
+    def draw_menu(self, x0, y, w) -> int:
         g = self.game
-        name = g.current_agent["name"]
         if g.menu.stage == "option":
-            self._text(f"Message from {name}:", (x0, y), "head")
-            y += 28
+            self._text("Choose its message:", (x0, y), "body")
+            y += 24
             for opt in msgs.MENU:
                 text = opt.text.replace("{q}", "_")
-                y = self._wrapped(f"{opt.key}. {text}", x0, y, w, "small", gap=1)
+                y = self._wrapped(f"{opt.key}. {text}", x0 + 8, y, w - 8, "small", gap=1)
             y = self._wrapped("Press 1-8 (any other key: 8, Null)", x0, y + 2, w, "small", COLORS["muted"])
         else:
             opt = msgs.MENU[g.menu.option - 1]
-            self._text(f"{name}: {opt.text.replace('{q}', '_')}", (x0, y), "body")
-            y += 28
-            self._text("Which quadrant?", (x0, y), "head")
-            y += 28
+            self._wrapped(f"{opt.key}. {opt.text.replace('{q}', '_')}", x0, y, w, "body")
+            y += 26
+            self._text("Which quadrant? (the numbers on the map)", (x0, y), "body")
+            y += 24
             for q, where in msgs.QUADRANT_NAMES.items():
-                self._text(f"{q}. quadrant {q} ({where})", (x0, y), "small")
-                y += 20
+                self._text(f"{q}. quadrant {q} ({where})", (x0 + 8, y), "small")
+                y += 18
             y = self._wrapped("Press 1-4 (any other key: Null)", x0, y + 2, w, "small", COLORS["muted"])
-        y += 8
-        self.draw_partial(x0, y, w)
+        return y
 
-    def draw_partial(self, x0, y, w):
-        """The current robot's own partial observation."""
+    def draw_comm(self, x0, y, w, bottom) -> int:
+        """withComm: the current robot's own view (left) and every robot's last message (right)."""
+        g = self.game
+        left = 160
+        y_left = self.draw_partial(x0, y, left) if g.playing else y
+        xr, wr = x0 + left + 8, w - left - 8
+        self._text("Last messages:", (xr, y), "small", COLORS["muted"])
+        f = self.fonts["small"]
+        step = f.get_linesize() + 1
+        yr = y + step + 2
+        lines = [f"{robot_label(g.agents[a])}: {msgs.message_short(g.last_messages[a])}" for a in range(g.A)]
+        for i, line in enumerate(lines):
+            if yr + 2 * step > bottom and i < len(lines) - 1:  # no room: say how many are left out
+                self._text(f"(+{len(lines) - i} more)", (xr, yr), "small", COLORS["muted"])
+                yr += step
+                break
+            while f.size(line)[0] > wr and len(line) > 4:
+                line = line[:-4] + "..."
+            self._text(line, (xr, yr), "small")
+            yr += step
+        return max(y_left, yr)
+
+    def draw_partial(self, x0, y, w) -> int:
+        """The current robot's own partial observation (what *it* sees); returns the y below it."""
         pg, g = self.pg, self.game
         view = g.partial_view(g.current)
         px, py = view["pos"]
-        self._text(f"What {g.current_agent['name']} sees (position x={px}, y={py}):", (x0, y), "small")
-        y += 22
+        self._text(f"{robot_label(g.current_agent)} sees (at {px},{py}):", (x0, y), "small")
+        y += 20
         if view["crop"] is None:
-            self._wrapped("Nothing: ground robots have no sensors; the robot knows only its own position.",
-                          x0, y, w, "small", COLORS["muted"])
-            return
+            return self._wrapped("Nothing: ground robots have no sensors; it knows only its position.",
+                                 x0, y, w, "small", COLORS["muted"])
         k = len(view["crop"])
-        cs = min(44, (w - 10) // k, 200 // k)
+        cs = min(30, w // k)
         for r, row in enumerate(view["crop"]):
             for c, items in enumerate(row):
                 rect = pg.Rect(x0 + c * cs, y + r * cs, cs, cs)
@@ -733,6 +932,7 @@ class GameView:
                     self._quadcopter((rect.centerx - cs // 6, rect.centery), cs // 2, "")
                 if "robot" in items:
                     self._robot((rect.centerx + cs // 6, rect.centery + cs // 6), cs // 2, "")
+        return y + k * cs + 4
 
     # -------------------------------------------------------------- screens
     def draw_instructions(self):
@@ -750,6 +950,8 @@ class GameView:
                    COLORS["good"])
 
     def draw_end(self, now):
+        from .score import FLOOR, format_score
+
         pg, g = self.pg, self.game
         box = pg.Rect(0, 0, min(self.grid_w, 560), 190)
         box.center = (self.MARGIN + self.grid_w // 2, self.TOP + self.grid_w // 2)
@@ -758,17 +960,19 @@ class GameView:
         self.surface.blit(overlay, box)
         pg.draw.rect(self.surface, (40, 40, 40), box, 2, border_radius=6)
         title = {"win": ("All fires are out: you win!", COLORS["good"]),
-                 "loss": ("Your score dropped below 50: game over.", COLORS["bad"]),
+                 "loss": (f"Your score dropped below {FLOOR:g}: game over.", COLORS["bad"]),
                  "quit": ("Game ended.", COLORS["muted"])}[g.outcome]
         self._text(title[0], (box.centerx, box.top + 35), "head", title[1], center=True)
-        self._text(f"Final score {g.final_score:.1f}", (box.centerx, box.top + 85), "title", center=True)
-        self._text(f"{g.elapsed(now):.1f} s, {g.turn} moves in {-(-g.turn // g.A)} rounds",
+        self._text(f"Final score {format_score(g.final_score)}", (box.centerx, box.top + 85), "title",
+                   center=True)
+        self._text(f"{g.elapsed(now):.1f} s, {g.turn} moves in {g.rounds_played} rounds",
                    (box.centerx, box.top + 125), "body", COLORS["muted"], center=True)
-        self._text("Press Enter to exit", (box.centerx, box.top + 160), "small", center=True)
+        self._text(self.end_hint, (box.centerx, box.top + 160), "small", center=True)
 
     def draw(self, now: float | None = None):
         g = self.game
         now = g._now(now)
+        self.texts = []
         if g.phase == "instructions":
             self.draw_instructions()
             return self.surface
@@ -820,11 +1024,15 @@ class ScriptedKeys:
         return self.pos >= len(self.keys)
 
 
-def run(game: FireCommanderGame, *, fps: int = 30, script: ScriptedKeys | None = None,
-        view: GameView | None = None, max_frames: int | None = None, on_frame=None) -> FireCommanderGame:
+def run(game: FireCommanderGame, *, fps: int = 30, script=None, view: GameView | None = None,
+        max_frames: int | None = None, on_frame=None) -> FireCommanderGame:
     """The interactive loop: poll keys (and ``script``), advance the clock, draw, until the game closes.
 
-    ``on_frame(game, view)`` is called after every drawn frame; ``max_frames`` stops the loop (tests).
+    ``script`` is anything with ``next() -> list of key names`` called once per frame (:class:`ScriptedKeys`,
+    :class:`mixture.human.autopilot.AutopilotKeys`). ``on_frame(game, view)`` is called after every drawn
+    frame; ``max_frames`` stops the loop (tests). If the loop fails (an exception, Ctrl-C) while the game is
+    being played, the recording gets its end record (outcome ``quit`` with the ``error``) before the error
+    propagates: every completed turn is on disk anyway, and the file says how it ended.
     """
     pg = require_pygame()
     view = view or GameView(game)
@@ -842,14 +1050,16 @@ def run(game: FireCommanderGame, *, fps: int = 30, script: ScriptedKeys | None =
             if game.closed:
                 break
             view.draw()
-            if view.surface is pg.display.get_surface():
-                pg.display.flip()
+            view.present()
             if on_frame is not None:
                 on_frame(game, view)
             frames += 1
             if max_frames is not None and frames >= max_frames:
                 break
             ticker.tick(fps)
+    except BaseException as err:
+        game.abort(f"{type(err).__name__}: {err}")
+        raise
     finally:
         game.close()
     return game

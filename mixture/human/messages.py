@@ -32,6 +32,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from mixture.errors import InputError
+
 N_MESSAGES = 26
 N_QUADRANTS = 4
 N_QUADRANT_OPTIONS = 6
@@ -67,20 +69,20 @@ MENU: tuple[MenuOption, ...] = (
 def message_index(option: int, quadrant: int | None = None) -> int:
     """Message index of menu ``option`` (1..8) and ``quadrant`` (1..4, options 1–6 only)."""
     if not isinstance(option, int) or not 1 <= option <= 8:
-        raise ValueError(f"menu option must be 1..8, got {option!r}")
+        raise InputError(f"menu option must be 1..8, got {option!r}")
     if option <= N_QUADRANT_OPTIONS:
         if not isinstance(quadrant, int) or not 1 <= quadrant <= N_QUADRANTS:
-            raise ValueError(f"option {option} needs a quadrant 1..4, got {quadrant!r}")
+            raise InputError(f"option {option} needs a quadrant 1..4, got {quadrant!r}")
         return (option - 1) * N_QUADRANTS + (quadrant - 1)
     if quadrant is not None:
-        raise ValueError(f"option {option} takes no quadrant")
+        raise InputError(f"option {option} takes no quadrant")
     return INCORRECT_MESSAGE if option == 7 else NULL_MESSAGE
 
 
 def decode(index: int) -> tuple[int, int | None]:
     """``(option, quadrant or None)`` of a message index 0..25."""
     if not isinstance(index, int) or not 0 <= index < N_MESSAGES:
-        raise ValueError(f"message index must be 0..{N_MESSAGES - 1}, got {index!r}")
+        raise InputError(f"message index must be 0..{N_MESSAGES - 1}, got {index!r}")
     if index < NULL_MESSAGE - 1:
         return index // N_QUADRANTS + 1, index % N_QUADRANTS + 1
     return (7, None) if index == INCORRECT_MESSAGE else (8, None)
@@ -133,3 +135,16 @@ class MessageMenu:
         if digit is None or digit > N_QUADRANTS:
             return NULL_MESSAGE
         return message_index(self.option, digit)
+
+
+#: Short forms of the options for the side panel's "Last messages" list (one line per robot).
+SHORT: tuple[str, ...] = ("fire in quadrant {q}", "no fire in quadrant {q}", "heading to quadrant {q}",
+                          "put out a fire in quadrant {q}", "need a quadcopter in quadrant {q}",
+                          "need a ground robot in quadrant {q}", "previous statement incorrect", "nothing")
+
+
+def message_short(index: int) -> str:
+    """A short form of message ``index`` (``message_short(22) == "need a ground robot in quadrant 3"``)."""
+    option, quadrant = decode(index)
+    text = SHORT[option - 1]
+    return text.format(q=quadrant) if quadrant is not None else text

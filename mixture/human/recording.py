@@ -30,12 +30,14 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mixture.errors import InputError
+
 FORMAT = "mixture-human-recording"
 FORMAT_VERSION = 1
 SUFFIX = ".jsonl"
 
 
-class RecordingError(ValueError):
+class RecordingError(InputError):
     """A file that is not a readable recording."""
 
 

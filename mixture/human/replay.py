@@ -4,14 +4,17 @@ The frames are the recorded states: the start, every wall-clock spread, every tu
 the recording is first replayed through the env (:func:`mixture.human.convert.replay_recording`) and
 refused if the env does not reproduce it.
 
-Keys in the window: Right / Space / Enter next frame, Left previous, Home / End first / last, F shows the
-hidden fires too (truth view), Esc or Q quits. ``--delay S`` plays the frames automatically.
+Keys in the window (:data:`REPLAY_KEYS`, listed in the side panel): Right / Space / Enter next frame, Left
+previous, Home / End first / last, F shows the hidden fires too (truth view), Esc or Q closes the replay, and
+so does Enter on the last frame (as its end overlay says). ``--delay S`` plays the frames automatically.
 """
 
 from __future__ import annotations
 
 import copy
 from pathlib import Path
+
+from mixture.errors import InputError
 
 from ._state import load_state
 from .game import ACTION_NAMES, FireCommanderGame, GameView, require_pygame
@@ -60,9 +63,50 @@ def frames_of(rec: Recording) -> list[dict]:
                        "turns_done": len(rec.turns), "t": rec.end["t_end"], "score": rec.end["final_score"],
                        "caption": f"end: {rec.end['outcome']}, final score {rec.end['final_score']:.1f}",
                        "last_messages": list(msgs), "outcome": rec.end["outcome"]})
-    else:
+    else:  # a killed game: the spreads after its last turn are on disk too
+        add_spreads(len(rec.spreads) + 10 ** 9, len(rec.turns) % A, len(rec.turns))
         frames[-1]["caption"] += "  [recording ends here: the game did not finish]"
     return frames
+
+
+#: The replay window's keys, shown in its side panel instead of the game's controls.
+REPLAY_KEYS = ["Right / Space / Enter: next frame · Left: previous", "Home / End: first / last frame",
+               "F: truth view (also the fires nobody found)", "Esc or Q (or Enter on the last frame): close"]
+#: The last line of the end overlay in the replay.
+REPLAY_END_HINT = "Enter, Esc or Q: close the replay · Left: back"
+
+
+def replay_view(game: ReplayGame, *, display: bool = True, reveal_all: bool = False,
+                caption: str = "FireCommander replay") -> GameView:
+    """The replay's view: the game's drawing with the replay's keys in the side panel and the end overlay."""
+    return GameView(game, display=display, reveal_all=reveal_all, caption=caption, controls=REPLAY_KEYS,
+                    end_hint=REPLAY_END_HINT)
+
+
+class ReplayKeys:
+    """What the replay window does with a key: :meth:`handle` returns ``False`` when the replay closes."""
+
+    def __init__(self, game: ReplayGame, view=None):
+        self.game, self.view = game, view
+
+    def handle(self, key: str) -> bool:
+        g = self.game
+        last = len(g.frames) - 1
+        if key in ("quit", "escape", "other:q"):
+            return False
+        if key in ("right", "space", "enter"):
+            if key == "enter" and g.index == last:
+                return False
+            g.show(g.index + 1)
+        elif key == "left":
+            g.show(g.index - 1)
+        elif key == "other:home":
+            g.show(0)
+        elif key == "other:end":
+            g.show(last)
+        elif key == "other:f" and self.view is not None:
+            self.view.reveal_all = not self.view.reveal_all
+        return True
 
 
 class ReplayGame(FireCommanderGame):
@@ -107,9 +151,12 @@ def ascii_frame(game: ReplayGame) -> str:
 
 
 def replay(path, *, verify: bool = True, mode: str = "window", delay: float | None = None,
-           frames_dir=None, reveal_all: bool = False) -> int:
+           frames_dir=None, reveal_all: bool = False, script=None, max_frames: int | None = None) -> int:
     """Show a recording: ``mode`` ``"window"`` (pygame), ``"ascii"`` (print every frame) or ``"png"``
-    (write every frame to ``frames_dir``). Returns the number of frames."""
+    (write every frame to ``frames_dir``). Returns the number of frames.
+
+    ``script`` (window mode) adds key names once per drawn frame, like the game's loop
+    (:class:`~.game.ScriptedKeys`); ``max_frames`` stops the window after that many drawn frames (tests)."""
     rec = read_recording(path)
     if verify:
         from .convert import replay_recording
@@ -128,38 +175,35 @@ def replay(path, *, verify: bool = True, mode: str = "window", delay: float | No
     if mode == "png":
         out = Path(frames_dir)
         out.mkdir(parents=True, exist_ok=True)
-        view = GameView(game, display=False, reveal_all=reveal_all)
+        view = replay_view(game, display=False, reveal_all=reveal_all)
         for i in range(n):
             game.show(i)
             view.save(out / f"frame_{i:04d}.png")
         return n
     if mode != "window":
-        raise ValueError(f"unknown replay mode {mode!r}; allowed: window, ascii, png")
+        raise InputError(f"unknown replay mode {mode!r}; allowed: window, ascii, png")
     pg = require_pygame()
-    view = GameView(game, reveal_all=reveal_all, caption=f"FireCommander replay: {Path(path).name}")
+    view = replay_view(game, reveal_all=reveal_all, caption=f"FireCommander replay: {Path(path).name}")
+    keys = ReplayKeys(game, view)
     ticker = pg.time.Clock()
     last = pg.time.get_ticks()
-    running = True
+    running, drawn = True, 0
     while running:
-        for k in view.poll():
-            if k in ("quit", "escape", "other:q"):
+        for k in view.poll() + (script.next() if script is not None else []):
+            if not keys.handle(k):
                 running = False
-            elif k in ("right", "space", "enter"):
-                game.show(game.index + 1)
-            elif k == "left":
-                game.show(game.index - 1)
-            elif k == "other:home":
-                game.show(0)
-            elif k == "other:end":
-                game.show(n - 1)
-            elif k == "other:f":
-                view.reveal_all = not view.reveal_all
+                break
+        if not running:
+            break
         if delay is not None and pg.time.get_ticks() - last >= delay * 1000:
             last = pg.time.get_ticks()
             if game.index < n - 1:
                 game.show(game.index + 1)
         view.draw()
-        pg.display.flip()
+        view.present()
+        drawn += 1
+        if max_frames is not None and drawn >= max_frames:
+            break
         ticker.tick(30)
     pg.quit()
     return n

@@ -27,6 +27,7 @@ a lost round is just below 50) and won when no firespot is left.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 START = 100.0
@@ -35,6 +36,19 @@ EXISTING = 0.2
 FOUND = 0.2
 KILLED = 0.5
 EXTINGUISHER = 0.1
+#: Below this the live score is drawn in red: the round is close to being lost (at :data:`FLOOR`).
+WARN = 60.0
+
+
+def format_score(value: float, digits: int = 1) -> str:
+    """The score as the game shows it: rounded *down* to ``digits`` decimals.
+
+    Rounding to the nearest would show a lost round's 49.99 as "50.0" next to "dropped below 50"; rounded
+    down it reads 49.9, and a score shown as 50.0 or more is never below 50. (The ``round(.., 6)`` keeps a
+    float such as 98.69999999 at 98.7.)
+    """
+    k = 10 ** digits
+    return f"{math.floor(round(value * k, 6)) / k:.{digits}f}"
 
 
 @dataclass
@@ -62,7 +76,9 @@ class Score:
         return self.start - self.rate * max(0.0, now - self.t0) + self.events
 
     def lost(self, now: float) -> bool:
-        return self.value(now) < self.floor
+        """Below the floor, to 6 decimals: float noise (``100 - 300 / 6`` = 49.999…) is not a loss, and a
+        lost score never shows as 50.0 (:func:`format_score`)."""
+        return round(self.value(now), 6) < self.floor
 
     def spread_tick(self, now: float, n_existing: int) -> None:
         self.n_existing_charged += int(n_existing)

@@ -152,7 +152,7 @@ def test_wrong_key_in_menu_records_null(tmp_path):
 
 def test_fire_spreads_on_wall_clock_also_in_menu():
     clock = ManualClock()
-    game = FireCommanderGame("easy", "withcomm", seed=5, clock=clock, instructions=False)
+    game = FireCommanderGame("easy", "withcomm", seed=5, clock=clock, instructions=False, spread_period_s=5.0)
     assert game.phase == "menu"
     clock.advance(5.0 * 3 + 0.1)
     game.update()

@@ -2,10 +2,14 @@
 
     python examples/train_fc.py --env fc-5x5 --iterations 50
 
-Read it top to bottom: expert demonstrations -> modules (recurrent per-class policy with attention
-communication, centralised critic, mixed discriminator, MIM decoder) -> one MixTURELoss -> a TorchRL
-Collector over the batched env -> per iteration: GAIL rewards, discriminator update, PPO + BC + MIM.
-(`mixture train` runs the same loop with checkpoints, resume, logging and evaluation in its own files.)
+Read it top to bottom: expert demonstrations in TorchRL replay buffers -> modules (recurrent per-class
+policy with attention communication, centralised critic, mixed discriminator, MIM decoder) -> one
+MixTURELoss -> a TorchRL Collector over the batched env -> per iteration: GAIL rewards, discriminator
+update, PPO + BC + MIM.
+
+`mixture train` (mixture/training/trainer.py) implements the same algorithm with the paper's
+per-difficulty defaults, checkpoints, resume, logging and evaluation; it draws its samples in its own
+order (its figures and this script's are not the same numbers) and is the one the docs' results come from.
 """
 
 from __future__ import annotations
@@ -15,10 +19,11 @@ import time
 
 import torch
 from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from mixture.data import generate_demos
-from mixture.data.segments import split_segments
+from mixture.data.segments import segment_buffer
 from mixture.envs import make
 from mixture.modules import (
     GAILReward,
@@ -42,17 +47,20 @@ p.add_argument("--mim-coef", type=float, default=0.1)
 p.add_argument("--num-envs", type=int, default=64)
 p.add_argument("--frames-per-batch", type=int, default=4096)
 p.add_argument("--segments-per-minibatch", type=int, default=8)
+p.add_argument("--demo-timesteps", type=int, default=10_000)
 args = p.parse_args()
 
 torch.set_num_threads(1)  # tiny tensors: one thread is faster than two on this kind of machine
 torch.manual_seed(args.seed)
 gen = torch.Generator().manual_seed(args.seed)
 
-# 1. Expert trajectories (Algorithm 1, line 1): the scripted FireCommander expert, 10k steps.
-demos = generate_demos(args.env, 10_000, seed=0)  # flat [T] TensorDict in the env's own key layout
-demo_segments = split_segments(demos, 8)  # [n_seg, 8] for recurrent BC
+# 1. Expert trajectories (Algorithm 1, line 1): the scripted FireCommander expert, 10k steps, in two
+#    replay buffers drawn without replacement: transitions for the discriminator, 8-step segments for BC.
+demos = generate_demos(args.env, args.demo_timesteps, seed=0)  # flat [T] TensorDict, the env's key layout
 env_cfg = make(args.env).config
-print(f"{demos.shape[0]} expert steps, {demo_segments.shape[0]} BC segments")
+mb = args.segments_per_minibatch
+bc_buffer = segment_buffer(demos, 8, batch_size=mb, drop_last=True, seed=args.seed)  # [mb, 8] samples
+print(f"{demos.shape[0]} expert steps, {len(bc_buffer)} BC segments")
 
 # 2. Per-class policies and discriminators (line 1): one set of parameters per agent class.
 policy = make_policy(env_cfg, args.width, comm="attention")  # encoder+GRU -> attention comm -> heads
@@ -62,8 +70,12 @@ mim = make_mim_decoder(env_cfg, args.width, "attention")  # reconstructs h_i fro
 loss = MixTURELoss(policy, critic, discriminator, mim, bc_coef=args.bc_coef, mim_coef=args.mim_coef,
                    discriminator_coef=0.0)  # D has its own schedule and optimiser below
 gail_reward, normalize = GAILReward(discriminator), RewardNormalizer(env_cfg)
-optim = torch.optim.Adam(loss.policy_parameters(), lr=args.lr)
-d_loss, d_optim = DiscriminatorLoss(discriminator), torch.optim.Adam(discriminator.parameters(), lr=1e-3)
+optim, d_optim = loss.make_optimizers(lr=args.lr, discriminator_lr=1e-3)  # D: its own Adam
+d_loss = DiscriminatorLoss(discriminator)
+expert_buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(demos.shape[0]), batch_size=128,
+                                       sampler=SamplerWithoutReplacement(drop_last=True))
+expert_buffer.set_rng(torch.Generator().manual_seed(args.seed))
+expert_buffer.extend(demos.select(*discriminator.in_keys))
 
 # 3. A batched env and a TorchRL collector (line 4): num_envs episodes at once, hidden states primed.
 env = TransformedEnv(make(args.env, num_envs=args.num_envs, seed=args.seed),
@@ -84,8 +96,7 @@ for it in range(1, args.iterations + 1):
     flat = data.select(*discriminator.in_keys).reshape(-1)
     perm = torch.randperm(flat.shape[0], generator=gen)
     for k in range(flat.shape[0] // 128):
-        expert = demos.select(*discriminator.in_keys)[torch.randint(0, demos.shape[0], (128,), generator=gen)]
-        out = d_loss(flat[perm[k * 128 : (k + 1) * 128]], expert)
+        out = d_loss(flat[perm[k * 128 : (k + 1) * 128]], expert_buffer.sample())
         d_optim.zero_grad()
         out["loss_discriminator"].backward()
         d_optim.step()
@@ -98,12 +109,11 @@ for it in range(1, args.iterations + 1):
             loss.compute_advantage(data)  # GAE(0.99, 0.5) with the current critic
         segments = data.exclude("next").reshape(E, T // 8, 8).reshape(-1, 8)
         order = torch.randperm(segments.shape[0], generator=gen)
-        mb = args.segments_per_minibatch
         for k in range(segments.shape[0] // mb):
             batch = segments[order[k * mb : (k + 1) * mb]]
-            expert = demo_segments[torch.randint(0, demo_segments.shape[0], (mb,), generator=gen)]
-            out = loss(batch, expert=expert)
-            total = out["loss_objective"] + out["loss_critic"] + out["loss_bc"] + out["loss_mim"]
+            out = loss(batch, expert=bc_buffer.sample())
+            # every loss_* term present (a coefficient at 0 removes its term): PPO, critic, BC, MIM
+            total = sum(v for key, v in out.items() if key.startswith("loss_"))
             optim.zero_grad()
             total.backward()
             torch.nn.utils.clip_grad_norm_(loss.policy_parameters(), 5.0)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from mixture.errors import InputError
+
 
 @dataclass(frozen=True)
 class Algorithm:
@@ -57,7 +59,7 @@ ALGORITHMS: dict[str, Algorithm] = {
 
 def get_algorithm(name: str) -> Algorithm:
     if name not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {name!r}; allowed: {', '.join(ALGORITHMS)}")
+        raise InputError(f"unknown algorithm {name!r}; allowed: {', '.join(ALGORITHMS)}")
     return ALGORITHMS[name]
 
 

@@ -1,7 +1,9 @@
 """mixture: train robot teams to act and communicate from demonstrations (MixTURE, TorchRL-native).
 
 Each subcommand lives in its own module of ``mixture.cli`` with a ``register(subparsers)`` function that
-adds its parser and sets ``func`` (called with the parsed namespace; returns an exit code).
+adds its parser and sets ``func`` (called with the parsed namespace; returns an exit code). Bad input
+(:class:`mixture.errors.InputError`, a missing or existing file) is one line on stderr and exit status 2;
+any other exception is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -28,11 +30,14 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from mixture.errors import InputError
+
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as err:  # bad input: one clear line, no traceback
+    except (InputError, FileNotFoundError, FileExistsError) as err:  # bad input: one clear line, status 2
         print(f"mixture {args.command}: error: {err}", file=sys.stderr)
         return 2
+    # anything else is a bug: it propagates with its traceback (status 1)
 
 
 if __name__ == "__main__":

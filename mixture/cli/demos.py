@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from mixture.errors import InputError
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demos", help="generate expert demonstrations of a preset and save them (memmap)")
@@ -28,20 +30,20 @@ def cmd_demos(args) -> int:
     from mixture.data import episode_lengths, generate_demos, save_demos
 
     if args.timesteps < 1:
-        raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
+        raise InputError(f"--timesteps must be >= 1, got {args.timesteps}")
     if args.null_message and not args.comm_size:
-        raise ValueError("--null-message needs --comm-size")
+        raise InputError("--null-message needs --comm-size")
     from pathlib import Path
 
     if Path(args.out).exists() and not args.overwrite:
-        raise ValueError(f"{args.out} exists (pass --overwrite to replace it)")
+        raise InputError(f"{args.out} exists (pass --overwrite to replace it)")
     td = generate_demos(args.preset, args.timesteps, seed=args.seed, comm_size=args.comm_size,
                         null_message=args.null_message, expert_variant=args.variant,
                         num_envs=args.num_envs, progress=not args.no_progress)
     try:
         path = save_demos(td, args.out, overwrite=args.overwrite)
     except FileExistsError as err:
-        raise ValueError(str(err)) from None
+        raise InputError(str(err)) from None
     lengths = episode_lengths(td).to(torch.float64)
     std = float(lengths.std(unbiased=False)) if lengths.numel() else 0.0
     print(f"wrote {path}")

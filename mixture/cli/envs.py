@@ -6,6 +6,8 @@ import argparse
 
 import torch
 
+from mixture.errors import InputError
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("envs", help="list every preset with its groups, agent counts, obs and action sizes")
@@ -39,7 +41,7 @@ def cmd_rollout(args) -> int:
     from mixture.envs import make
 
     if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        raise InputError(f"--episodes must be >= 1, got {args.episodes}")
     env = make(args.preset, num_envs=args.episodes, seed=args.seed)
     gen = torch.Generator().manual_seed(args.seed)
     td = env.reset()

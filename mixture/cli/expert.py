@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from mixture.errors import InputError
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -29,9 +31,9 @@ def run(args: argparse.Namespace) -> int:
 
     resolve(args.preset)  # clear error for an unknown preset
     if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        raise InputError(f"--episodes must be >= 1, got {args.episodes}")
     if args.num_envs is not None and args.num_envs < 1:
-        raise ValueError(f"--num-envs must be >= 1, got {args.num_envs}")
+        raise InputError(f"--num-envs must be >= 1, got {args.num_envs}")
     torch.set_num_threads(1)
     lengths, won = episode_lengths(args.preset, args.episodes, seed=args.seed, variant=args.variant,
                                    num_envs=args.num_envs, return_won=True)

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
+
+from mixture.errors import InputError
 
 #: ``TrainConfig`` fields with a ``--flag-name`` of their own (default ``None``: the config's default);
 #: ``register`` adds every one and ``config_from_args`` forwards every one.
@@ -21,6 +22,8 @@ OVERRIDE_FLAGS: tuple[tuple[str, type, str], ...] = (
     ("frames_per_batch", int, "frames per iteration (default 4096)"),
     ("segments_per_minibatch", int, "8-step segments per minibatch (8 easy, 32 otherwise)"),
     ("ppo_epochs", int, "PPO epochs over each iteration's segments (3)"),
+    ("entropy_coef", float, "entropy bonus coefficient (0: none, as the paper)"),
+    ("lmbda", float, "GAE lambda (0.5)"),
     ("eval_every", int, "iterations between evaluations (10)"),
     ("eval_episodes", int, "episodes per evaluation (100)"),
     ("threads", int, "torch threads (1: tiny tensors are fastest on one thread)"),
@@ -46,7 +49,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     from mixture.algorithms import list_algorithms
 
     p = sub.add_parser("train", help="train MixTURE or a baseline from demonstrations on a preset")
-    p.add_argument("--env", required=True, help="preset name (see `mixture envs`)")
+    p.add_argument("--env", default=None, help="preset name (see `mixture envs`); default with --demos: the "
+                   "preset the demo set was recorded for (its message channel is always the set's)")
     p.add_argument("--algo", default="mixture", help=f"one of {', '.join(list_algorithms())}")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames", type=int, default=None, help="total env frames (default: the difficulty's "
@@ -103,14 +107,29 @@ FAST_MINIBATCH_FACTOR = {"easy": 16, "medium": 4, "hard": 4, "human": 4}
 FAST_LR_FACTOR = 3.0
 
 
+def preset_of_demos(demos: str | None) -> str:
+    """The preset a demo set was recorded for (``mixture train --demos D`` without ``--env``)."""
+    from mixture.data.demos import demo_env
+
+    if demos is None:
+        raise InputError("--env is required (a preset, see `mixture envs`) unless --demos names a demo set, "
+                         "whose metadata gives the preset")
+    preset, _ = demo_env(demos)
+    if preset is None:
+        raise InputError(f"demo set {demos} names no preset in its metadata; pass --env")
+    return preset
+
+
 def config_from_args(args):
     """``(TrainConfig, run_dir)`` from parsed ``mixture train`` arguments (``--fast`` applied)."""
     from mixture.training.config import make_config
 
+    if args.env is None:
+        args.env = preset_of_demos(args.demos)
     overrides = {k: getattr(args, k) for k in (
         "frames", "discriminator", "comm", "bc", "demos", "logger", *OVERRIDES)}
     overrides["greedy_eval"] = args.greedy_eval
-    overrides["max_grad_norm"] = None if args.max_grad_norm == "none" else args.max_grad_norm
+    overrides["max_grad_norm"] = args.max_grad_norm
     if args.fast:
         base = make_config(args.env, args.algo)
         profile = {**FAST_PROFILE, "ppo_epochs": FAST_PPO_EPOCHS[base.difficulty]}
@@ -125,9 +144,10 @@ def config_from_args(args):
             overrides["frames"] = base.iterations * base.frames_per_batch  # the paper's frame budget
     out = Path(args.out or f"runs/{args.algo}_{args.env}_s{args.seed}")
     overrides["out"] = str(out)
-    cfg = make_config(args.env, args.algo, seed=args.seed, **overrides)
-    if args.max_grad_norm == "none":  # make_config reads None as "the default"
-        cfg = dataclasses.replace(cfg, max_grad_norm=None)
+    given = {k: v for k, v in overrides.items() if v is not None}  # None: the flag was not given
+    if args.max_grad_norm == "none":
+        given["max_grad_norm"] = None  # no clipping
+    cfg = make_config(args.env, args.algo, seed=args.seed, **given)
     return cfg, out
 
 
@@ -136,7 +156,7 @@ def cmd_train(args) -> int:
 
     cfg, out = config_from_args(args)
     if (out / "checkpoints" / "last.pt").exists() and not args.resume:
-        raise ValueError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+        raise InputError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
     trainer = Trainer(cfg, out, progress=not args.no_progress)
     summary = trainer.run(resume=args.resume)
     expert = summary.get("expert_episode_len_mean")

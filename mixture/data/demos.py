@@ -45,6 +45,7 @@ from tensordict import TensorDict, TensorDictBase
 
 import mixture
 from mixture.envs.presets import EnvConfig, resolve
+from mixture.errors import InputError
 
 from .kmeans_comm import N_FRAMES, add_comm
 
@@ -60,11 +61,11 @@ META_ATTR = "mixture_meta"
 CONFIG_FIELDS = ("family", "teams", "map_size", "vision", "n_targets", "max_steps",
                  "fire_propagation_period", "comm_size", "null_message")
 
-__all__ = ["EPISODE_KEY", "FORMAT_VERSION", "DatasetError", "demo_metadata", "episode_lengths",
-           "generate_demos", "load_demos", "save_demos"]
+__all__ = ["EPISODE_KEY", "FORMAT_VERSION", "DatasetError", "check_layout", "demo_metadata",
+           "episode_lengths", "generate_demos", "load_demos", "save_demos"]
 
 
-class DatasetError(ValueError):
+class DatasetError(InputError):
     """A demo set that cannot be used: corrupted, truncated, or recorded for another env."""
 
 
@@ -123,19 +124,11 @@ class RandomPolicy:
         return td
 
 
-def expert_available() -> bool:
-    """Whether ``mixture.experts.make_expert`` exists (the scripted experts of SPEC §4.1–4.3)."""
-    try:
-        from mixture.experts import make_expert  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _make_policy(env, cfg: EnvConfig, policy, expert_variant, seed: int, num_envs: int):
-    """Returns ``(callable policy, expert name, variant)``."""
+    """Returns ``(callable policy, expert name, variant)``. The default is the scripted expert; random
+    actions only when asked for (``policy="random"``), never as a silent fallback."""
     if policy is None:
-        policy = "expert" if expert_available() else "random"
+        policy = "expert"
     if policy == "random":
         return RandomPolicy(cfg, num_envs, seed), "random", None
     if policy == "expert":
@@ -147,7 +140,7 @@ def _make_policy(env, cfg: EnvConfig, policy, expert_variant, seed: int, num_env
             kwargs["seed"] = seed
         if expert_variant is not None:
             if "variant" not in params:
-                raise ValueError("this mixture.experts.make_expert takes no 'variant'")
+                raise InputError("this mixture.experts.make_expert takes no 'variant'")
             kwargs["variant"] = expert_variant
         pol = make_expert(env, **kwargs)
         name = getattr(pol, "name", None) or f"{cfg.family}-heuristic"
@@ -155,7 +148,7 @@ def _make_policy(env, cfg: EnvConfig, policy, expert_variant, seed: int, num_env
         return pol, str(name), variant
     if callable(policy):
         return policy, getattr(policy, "name", type(policy).__name__), expert_variant
-    raise ValueError(f"policy must be 'expert', 'random' or a callable, got {policy!r}")
+    raise InputError(f"policy must be 'expert', 'random' or a callable, got {policy!r}")
 
 
 def _default_num_envs(timesteps: int, cfg: EnvConfig) -> int:
@@ -188,11 +181,12 @@ def generate_demos(preset: str, timesteps: int = 10_000, seed: int = 0, comm_siz
                    num_envs: int | None = None, expert_variant: str | None = None, policy=None,
                    null_message: bool = False, keep_state: bool = False, progress: bool = False,
                    max_env_steps: int | None = None, **overrides) -> TensorDict:
-    """Demonstrations of ``preset``: whole episodes until at least ``timesteps`` transitions (SPEC §4.4).
+    """Demonstrations of ``preset``: whole episodes until at least ``timesteps`` transitions
+    (docs/original.md#demonstration-sets).
 
     Runs ``num_envs`` envs at once (``mixture.envs.make(preset, num_envs, seed, **overrides)``, without
-    comm) under ``policy`` (default: ``mixture.experts.make_expert(env)`` when it exists, else uniform
-    random actions; or ``"expert"`` / ``"random"`` / any TensorDict callable writing ``(g, "action")``),
+    comm) under ``policy`` (default ``"expert"``: ``mixture.experts.make_expert(env)``; or ``"random"``
+    (uniform random actions) / any TensorDict callable writing ``(g, "action")``),
     auto-resetting finished envs. Episodes are kept round-robin over envs (episode 0 of every env, then
     episode 1, …) until the kept ones reach ``timesteps`` transitions, and concatenated in that order.
 
@@ -206,11 +200,11 @@ def generate_demos(preset: str, timesteps: int = 10_000, seed: int = 0, comm_siz
     from mixture.envs import make
 
     if int(timesteps) < 1:
-        raise ValueError(f"timesteps must be >= 1, got {timesteps!r}")
+        raise InputError(f"timesteps must be >= 1, got {timesteps!r}")
     timesteps = int(timesteps)
     base_cfg = resolve(preset, **overrides)  # validates preset and overrides
     if base_cfg.comm_size:
-        raise ValueError("pass comm_size to generate_demos, not as an override: the expert acts on the "
+        raise InputError("pass comm_size to generate_demos, not as an override: the expert acts on the "
                          "plain env and the messages come from the K-means heuristic")
     final_cfg = resolve(preset, comm_size=comm_size, null_message=null_message, **overrides)
     if num_envs is None:
@@ -339,14 +333,14 @@ def _fsync_dir(path: Path) -> None:
 
 def _check_demo_td(td: TensorDictBase) -> torch.Tensor:
     if td.batch_dims != 1:
-        raise ValueError(f"a demo set is flat over transitions (batch [T]); got batch {tuple(td.batch_size)}")
+        raise InputError(f"a demo set is flat over transitions (batch [T]); got batch {tuple(td.batch_size)}")
     for key in (EPISODE_KEY, "is_init"):
         if key not in td.keys(True):
-            raise ValueError(f"a demo set needs the key {key!r}")
+            raise InputError(f"a demo set needs the key {key!r}")
     lengths = episode_lengths(td)
     ids = td.get(EPISODE_KEY).reshape(-1)
     if ids.numel() and torch.unique(ids).numel() != lengths.numel():
-        raise ValueError("episodes of a demo set must be contiguous (each episode id in one run)")
+        raise InputError("episodes of a demo set must be contiguous (each episode id in one run)")
     return lengths
 
 
@@ -370,7 +364,7 @@ def save_demos(td: TensorDictBase, path: str | os.PathLike, *, meta: dict | None
     meta = dict(meta if meta is not None else (demo_metadata(td) or {}))
     for field in ("preset", "env_config"):
         if field not in meta:
-            raise ValueError(f"save_demos: metadata field {field!r} missing (pass meta=, or save a TensorDict"
+            raise InputError(f"save_demos: metadata field {field!r} missing (pass meta=, or save a TensorDict"
                              " from generate_demos / load_demos)")
     if path.exists():
         if not overwrite:
@@ -545,6 +539,46 @@ def check_compatible(meta: dict, td: TensorDictBase | None, env, *, ignore=(), w
         raise DatasetError(f"demo set {where}was recorded for another env: " + "; ".join(problems))
 
 
+def check_layout(td: TensorDictBase, env, where: str = "") -> None:
+    """Raise :class:`DatasetError` when a flat demo TensorDict ``[N]`` does not fit ``env`` (a preset name,
+    an :class:`EnvConfig` or a batched env): every group's ``observation`` ``[N, n_g, obs_dim_g]``,
+    ``action`` ``[N, n_g]`` in ``[0, n_actions_g)`` and, with messages, ``message`` in ``[0, comm_size)``.
+
+    What :func:`check_compatible` can check from metadata, this checks from the data itself: the trainer
+    calls it for a TensorDict that carries no metadata (built by hand, or a ``clone()``, which drops it).
+    """
+    cfg, _ = _env_config(env)
+    if cfg is None:
+        return
+    problems = []
+    if td.batch_dims != 1:
+        problems.append(f"batch: a flat [N] set of transitions, got batch size {tuple(td.batch_size)}")
+    for g in cfg.groups:
+        n = cfg.teams[g]
+        obs, act = td.get((g, "observation"), None), td.get((g, "action"), None)
+        if obs is None or act is None:
+            problems.append(f"group {g!r}: needs {g}/observation and {g}/action (groups in the data: "
+                            f"{sorted(k for k in td.keys() if isinstance(td.get(k), TensorDictBase))})")
+            continue
+        if tuple(obs.shape[td.batch_dims:]) != (n, cfg.obs_dim(g)):
+            problems.append(f"{g}/observation: per transition {list(obs.shape[td.batch_dims:])}, env "
+                            f"[{n}, {cfg.obs_dim(g)}]")
+        checks = [("action", act, cfg.n_actions(g))]
+        if cfg.comm_size:
+            msg = td.get((g, "message"), None)
+            if msg is None:
+                problems.append(f"{g}/message: missing, the env has comm_size {cfg.comm_size}")
+            else:
+                checks.append(("message", msg, cfg.comm_size))
+        for name, v, high in checks:
+            if tuple(v.shape[td.batch_dims:]) != (n,):
+                problems.append(f"{g}/{name}: per transition {list(v.shape[td.batch_dims:])}, env [{n}]")
+            elif v.is_floating_point() or (v.numel() and (int(v.min()) < 0 or int(v.max()) >= high)):
+                problems.append(f"{g}/{name}: integers in [0, {high}) expected")
+    if problems:
+        raise DatasetError(f"demo set {where}does not fit the env: " + "; ".join(problems))
+
+
 def load_demos(path: str | os.PathLike, env=None, *, verify: bool = True, ignore=()) -> TensorDict:
     """Load a demo set written by :func:`save_demos` (memory-mapped, read lazily).
 
@@ -579,3 +613,20 @@ def config_of(meta_or_td) -> EnvConfig:
     d = dict(meta["env_config"])
     names = {f.name for f in dataclasses.fields(EnvConfig)}
     return EnvConfig(**{k: v for k, v in d.items() if k in names})
+
+
+def demo_env(path: str | os.PathLike) -> tuple[str | None, dict]:
+    """``(preset, comm overrides)`` of the env a demo set at ``path`` was recorded for, from its (checksummed)
+    metadata, without reading the data.
+
+    The overrides are ``{"comm_size": M, "null_message": bool}`` for a set with messages (e.g. converted
+    withComm recordings, or expert demos with K-means messages) and ``{}`` without; ``preset`` is the
+    metadata's ``preset`` (``None`` when it names none). Raises :class:`DatasetError` for a damaged set.
+    """
+    meta = _read_meta(Path(path))
+    env_config = meta.get("env_config") or {}
+    over: dict = {}
+    if env_config.get("comm_size"):
+        over = {"comm_size": int(env_config["comm_size"]),
+                "null_message": bool(env_config.get("null_message"))}
+    return meta.get("preset"), over

@@ -22,6 +22,7 @@ import torch
 from tensordict import TensorDictBase
 
 from mixture.envs.presets import EnvConfig
+from mixture.errors import InputError
 
 #: Frames stacked per message (the paper's k = 2).
 N_FRAMES = 2
@@ -82,9 +83,9 @@ def kmeans(x: torch.Tensor, k: int = 26, *, seed: int = 0, n_init: int = 1, max_
     Returns ``(centers [k, d] float64, labels [n] int64, inertia)``.
     """
     if x.ndim != 2 or x.shape[0] == 0:
-        raise ValueError(f"kmeans needs a non-empty [n, d] tensor, got shape {tuple(x.shape)}")
+        raise InputError(f"kmeans needs a non-empty [n, d] tensor, got shape {tuple(x.shape)}")
     if k < 1:
-        raise ValueError(f"kmeans needs k >= 1, got {k}")
+        raise InputError(f"kmeans needs k >= 1, got {k}")
     x = x.detach().to(torch.float64).contiguous()
     n = x.shape[0]
     x_sq = (x * x).sum(1, keepdim=True)
@@ -148,7 +149,7 @@ def kmeans_messages(demos: TensorDictBase, cfg: EnvConfig, comm_size: int = 26, 
     seed ``seed + group index``. Returns ``{g: messages [T, n_g] int64}``.
     """
     if demos.batch_dims != 1:
-        raise ValueError(f"kmeans_messages needs a flat [T] demo set, got batch {tuple(demos.batch_size)}")
+        raise InputError(f"kmeans_messages needs a flat [T] demo set, got batch {tuple(demos.batch_size)}")
     k = comm_size - 1 if null_message else comm_size
     is_init = demos["is_init"]
     out = {}
@@ -233,10 +234,10 @@ def add_comm(demos: TensorDictBase, cfg: EnvConfig, comm_size: int = 26, *, null
     for g in cfg.groups:
         m = messages[g].to(torch.int64)
         if m.shape != (T, cfg.teams[g]):
-            raise ValueError(f"messages of group {g!r} must have shape {(T, cfg.teams[g])}, "
+            raise InputError(f"messages of group {g!r} must have shape {(T, cfg.teams[g])}, "
                              f"got {tuple(m.shape)}")
         if int(m.min()) < 0 or int(m.max()) >= comm_size:
-            raise ValueError(f"messages of group {g!r} must lie in [0, {comm_size}), "
+            raise InputError(f"messages of group {g!r} must lie in [0, {comm_size}), "
                              f"got [{int(m.min())}, {int(m.max())}]")
         p = torch.full_like(m, first)
         p[1:] = m[:-1]

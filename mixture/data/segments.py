@@ -37,6 +37,8 @@ from torchrl.data import (
     TensorDictReplayBuffer,
 )
 
+from mixture.errors import InputError
+
 from .demos import EPISODE_KEY, episode_lengths
 
 SEG_LEN = 8
@@ -54,7 +56,7 @@ def split_segments(demos: TensorDictBase, seg_len: int = SEG_LEN) -> TensorDictB
     episode, ``[n_seg, seg_len]``) and rewrites ``"is_init"`` to True only at real episode starts.
     """
     if demos.batch_dims != 1:
-        raise ValueError(f"split_segments needs a flat [T] demo set, got batch {tuple(demos.batch_size)}")
+        raise InputError(f"split_segments needs a flat [T] demo set, got batch {tuple(demos.batch_size)}")
     lengths = episode_lengths(demos)
     ep_start = torch.cumsum(lengths, 0) - lengths
     n_seg_ep = (lengths + seg_len - 1) // seg_len  # segments per episode

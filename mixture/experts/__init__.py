@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from mixture.envs.presets import EnvConfig, resolve
+from mixture.errors import InputError
 
 from .explore import explore_actions
 from .fire import VARIANTS, FireExpert
@@ -48,7 +49,7 @@ def _config_of(env) -> EnvConfig:
         if nxt is None or nxt is seen:
             break
         seen = nxt
-    raise ValueError(f"cannot find the EnvConfig of {type(env).__name__}; pass a mixture env, a preset name "
+    raise InputError(f"cannot find the EnvConfig of {type(env).__name__}; pass a mixture env, a preset name "
                      "or an EnvConfig")
 
 
@@ -68,7 +69,7 @@ def make_expert(env, *, variant: str = "original", seed: int | None = None) -> E
         ``auto_reset`` / ``break_when_any_done``) and TorchRL collectors.
     """
     if variant not in VARIANTS:
-        raise ValueError(f"unknown expert variant {variant!r}; allowed: {', '.join(VARIANTS)}")
+        raise InputError(f"unknown expert variant {variant!r}; allowed: {', '.join(VARIANTS)}")
     cfg = _config_of(env)
     core, name = build_core(cfg, variant, np.random.default_rng(seed))
     return ExpertPolicy(cfg, core, name, variant)

@@ -7,6 +7,9 @@ import time
 import numpy as np
 import torch
 
+from mixture.envs.episodes import first_episodes
+from mixture.errors import InputError
+
 #: Envs simulated together when measuring episode lengths.
 DEFAULT_CHUNK = 500
 
@@ -25,7 +28,7 @@ def episode_lengths(preset: str, episodes: int, *, seed: int = 0, variant: str =
     from . import make_expert
 
     if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+        raise InputError(f"episodes must be >= 1, got {episodes}")
     chunk = min(episodes, num_envs or DEFAULT_CHUNK)
     out, wins = [], []
     done_eps = 0
@@ -41,25 +44,9 @@ def episode_lengths(preset: str, episodes: int, *, seed: int = 0, variant: str =
     return (lengths, np.concatenate(wins)) if return_won else lengths
 
 
-@torch.no_grad()
-def _first_episode_lengths(env, policy) -> np.ndarray:
-    b, max_steps = env.batch_size[0], env.config.max_steps
-    lengths = np.full(b, -1, dtype=np.int64)
-    won = np.zeros(b, dtype=bool)
-    td = env.reset()
-    for t in range(max_steps):
-        td = policy(td)
-        td, td_next = env.step_and_maybe_reset(td)
-        done = td.get(("next", "done")).reshape(b).cpu().numpy()
-        new = done & (lengths < 0)
-        lengths[new] = t + 1
-        if ("next", "won") in td.keys(True):
-            won[new] = td.get(("next", "won")).reshape(b).cpu().numpy()[new]
-        if (lengths >= 0).all():
-            break
-        td = td_next
-    lengths[lengths < 0] = max_steps
-    return lengths, won
+def _first_episode_lengths(env, policy) -> tuple[np.ndarray, np.ndarray]:
+    lengths, won = first_episodes(env, policy)
+    return lengths.cpu().numpy(), won.cpu().numpy()
 
 
 @torch.no_grad()

@@ -37,6 +37,8 @@ from scipy.ndimage import gaussian_filter
 from scipy.optimize import linear_sum_assignment
 from scipy.special import entr
 
+from mixture.errors import InputError
+
 from ._grid import ACT, CARDINALS, direction_to, in_bounds, manhattan, mark_windows, nearest_cell
 
 #: Joint perception candidates evaluated per step (the original samples 100 when the product is larger).
@@ -77,7 +79,7 @@ class FireExpert:
     def __init__(self, map_size: int, vision: int, n_perception: int, n_action: int,
                  variant: str = "original", rng: np.random.Generator | None = None):
         if variant not in VARIANTS:
-            raise ValueError(f"unknown FireCommander expert variant {variant!r}; "
+            raise InputError(f"unknown FireCommander expert variant {variant!r}; "
                              f"allowed: {', '.join(VARIANTS)}")
         self.N, self.v = int(map_size), int(vision)
         self.n_perception, self.n_action = int(n_perception), int(n_action)

@@ -8,6 +8,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from mixture.envs.presets import SENSING_GROUPS, EnvConfig
+from mixture.errors import InputError
 
 from ._grid import decode_pos
 from .fire import FireExpert
@@ -91,4 +92,4 @@ def build_core(config: EnvConfig, variant: str, rng: np.random.Generator):
         core = FireExpert(config.map_size, config.vision, config.teams["perception"], config.teams["action"],
                           variant=variant, rng=rng)
         return core, "fire_commander"
-    raise ValueError(f"no expert for env family {fam!r}")
+    raise InputError(f"no expert for env family {fam!r}")

@@ -28,6 +28,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import TensorDictPrimer
 from torchrl.modules import recurrent_mode
 
+from mixture.errors import InputError
 from mixture.modules.fused_gru import gru_sequence
 from mixture.modules.spec import AgentGroups, check_tensor, ensure_group
 
@@ -113,7 +114,7 @@ class RecurrentEncoder(TensorDictModuleBase):
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         rec = bool(recurrent_mode())
         if rec and td.batch_dims == 0:
-            raise ValueError("RecurrentEncoder in recurrent mode needs a [*B, T] TensorDict (time last)")
+            raise InputError("RecurrentEncoder in recurrent mode needs a [*B, T] TensorDict (time last)")
         is_init = td.get("is_init", None)
         for g in self.spec.groups:
             n, H = self.spec.teams[g], self.hidden

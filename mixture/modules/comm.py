@@ -21,6 +21,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
+from mixture.errors import InputError
 from mixture.modules.shuffle import ClassGather
 from mixture.modules.spec import AgentGroups
 
@@ -55,7 +56,7 @@ class AttentionComm(_CommBase):
     def __init__(self, spec: AgentGroups, hidden: int, num_heads: int = 2) -> None:
         super().__init__(spec, hidden)
         if hidden % num_heads:
-            raise ValueError(f"hidden width {hidden} is not divisible by num_heads={num_heads}")
+            raise InputError(f"hidden width {hidden} is not divisible by num_heads={num_heads}")
         self.attention = nn.MultiheadAttention(hidden, num_heads, batch_first=True)
         self.norm = nn.LayerNorm(hidden)
         self.out_features = hidden
@@ -117,5 +118,5 @@ COMM_TYPES = {"attention": AttentionComm, "concat": ConcatComm, "none": NoComm}
 def make_comm(kind: str, spec: AgentGroups, hidden: int, **kwargs) -> _CommBase:
     """``kind`` in ``"attention" | "concat" | "none"``."""
     if kind not in COMM_TYPES:
-        raise ValueError(f"unknown comm {kind!r}; choose one of {sorted(COMM_TYPES)}")
+        raise InputError(f"unknown comm {kind!r}; choose one of {sorted(COMM_TYPES)}")
     return COMM_TYPES[kind](spec, hidden, **kwargs)

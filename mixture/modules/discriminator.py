@@ -34,6 +34,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
+from mixture.errors import InputError
 from mixture.modules.critic import encode_actions, mlp, read_observation
 from mixture.modules.shuffle import ClassGather
 from mixture.modules.spec import AgentGroups, ensure_group
@@ -57,7 +58,7 @@ class Discriminator(TensorDictModuleBase):
     ) -> None:
         super().__init__()
         if kind not in KINDS:
-            raise ValueError(f"unknown discriminator kind {kind!r}; choose one of {KINDS}")
+            raise InputError(f"unknown discriminator kind {kind!r}; choose one of {KINDS}")
         self.spec, self.kind, self.width, self.validate, self.logit_key = (
             spec,
             kind,
@@ -132,7 +133,7 @@ def gail_reward(logit: torch.Tensor, form: str = "log_d", eps: float = 1e-8) -> 
         return -torch.log(1 - torch.sigmoid(logit) + eps)
     if form == "logit":
         return logit
-    raise ValueError(f"unknown reward form {form!r}; choose one of {REWARD_FORMS}")
+    raise InputError(f"unknown reward form {form!r}; choose one of {REWARD_FORMS}")
 
 
 class GAILReward(TensorDictModuleBase):
@@ -153,7 +154,7 @@ class GAILReward(TensorDictModuleBase):
     ) -> None:
         super().__init__()
         if form not in REWARD_FORMS:
-            raise ValueError(f"unknown reward form {form!r}; choose one of {REWARD_FORMS}")
+            raise InputError(f"unknown reward form {form!r}; choose one of {REWARD_FORMS}")
         self.discriminator, self.form, self.eps, self.prefix = discriminator, form, eps, tuple(prefix)
         self.reward_key = reward_key
         self.in_keys = list(discriminator.in_keys)

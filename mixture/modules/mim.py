@@ -25,6 +25,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
+from mixture.errors import InputError
 from mixture.modules.critic import mlp
 from mixture.modules.shuffle import ClassGather
 from mixture.modules.spec import AgentGroups
@@ -34,7 +35,7 @@ class _MimBase(TensorDictModuleBase):
     def __init__(self, spec: AgentGroups, hidden: int) -> None:
         super().__init__()
         if spec.n_agents < 2:
-            raise ValueError("a MIM decoder needs at least two agents (it reconstructs h_i from the others)")
+            raise InputError("a MIM decoder needs at least two agents (it reconstructs h_i from the others)")
         self.spec, self.hidden = spec, hidden
         self.in_keys = [(g, "logits") for g in spec.groups] + [(g, "embedding") for g in spec.groups]
         if spec.comm_size:
@@ -178,4 +179,4 @@ def make_mim_decoder(
         return MLPMimDecoder(spec, hidden, width, shuffle=shuffle)
     if kind == "attention":
         return AttentionMimDecoder(spec, hidden, num_heads)
-    raise ValueError(f"unknown MIM decoder kind {kind!r}; choose 'mlp' or 'attention'")
+    raise InputError(f"unknown MIM decoder kind {kind!r}; choose 'mlp' or 'attention'")

@@ -21,6 +21,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from mixture.errors import InputError
 from mixture.modules.spec import AgentGroups
 
 
@@ -66,7 +67,7 @@ class RewardNormalizer(TensorDictModuleBase):
             r = td.get(key)
             n = self.spec.teams[g]
             if tuple(r.shape[-2:]) != (n, 1):
-                raise ValueError(
+                raise InputError(
                     f"RewardNormalizer: {key!r} has shape {tuple(r.shape)}, expected [*B, {n}, 1]"
                 )
             steps = r if (self.time_batch and td.batch_dims >= 1) else r.unsqueeze(td.batch_dims)

@@ -20,6 +20,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.envs import TensorDictPrimer
 
+from mixture.errors import InputError
 from mixture.modules.actor import RecurrentEncoder
 from mixture.modules.comm import make_comm
 from mixture.modules.heads import CategoricalSampler, GroupHeads, joint_log_prob
@@ -122,7 +123,7 @@ def make_policy(
     if message_head is False and spec.comm_size:
         spec = AgentGroups(spec.teams, spec.obs_dims, spec.n_actions, None)
     elif message_head and not spec.comm_size:
-        raise ValueError("message_head=True needs spec.comm_size (the env's message count)")
+        raise InputError("message_head=True needs spec.comm_size (the env's message count)")
     kwargs = (
         {"num_heads": num_heads} if comm == "attention" else {"shuffle": shuffle} if comm == "concat" else {}
     )

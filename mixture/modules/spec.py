@@ -15,6 +15,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
+from mixture.errors import InputError
+
 
 @dataclass(frozen=True)
 class AgentGroups:
@@ -34,14 +36,14 @@ class AgentGroups:
 
     def __post_init__(self) -> None:
         if not self.teams:
-            raise ValueError("AgentGroups needs at least one group")
+            raise InputError("AgentGroups needs at least one group")
         for name, table in (("obs_dims", self.obs_dims), ("n_actions", self.n_actions)):
             missing = [g for g in self.teams if g not in table]
             if missing:
-                raise ValueError(f"AgentGroups.{name} lacks groups {missing}")
+                raise InputError(f"AgentGroups.{name} lacks groups {missing}")
         for g, n in self.teams.items():
             if int(n) < 1:
-                raise ValueError(f"group {g!r} has {n} agents; need at least 1")
+                raise InputError(f"group {g!r} has {n} agents; need at least 1")
 
     @classmethod
     def from_config(cls, cfg) -> AgentGroups:
@@ -114,7 +116,7 @@ def check_tensor(
         trailing = tuple(int(t) for t in trailing)
         k = len(trailing)
         if value.dim() < k or tuple(value.shape[value.dim() - k :]) != trailing:
-            raise ValueError(
+            raise InputError(
                 f"{what}: {key!r} has shape {tuple(value.shape)}, expected [*B, "
                 f"{', '.join(map(str, trailing))}]"
             )
@@ -123,7 +125,7 @@ def check_tensor(
     if dtype_float is False and value.is_floating_point():
         raise TypeError(f"{what}: {key!r} must hold integer indices, got {value.dtype}")
     if finite and value.is_floating_point() and not bool(torch.isfinite(value).all()):
-        raise ValueError(f"{what}: {key!r} contains NaN or infinite values")
+        raise InputError(f"{what}: {key!r} contains NaN or infinite values")
     return value
 
 
@@ -133,7 +135,7 @@ def check_index(
     """Read an integer action / message ``[*B, n_agents]`` and check its range."""
     value = check_tensor(td, key, (n_agents,), what=what, dtype_float=False)
     if value.numel() and (int(value.min()) < 0 or int(value.max()) >= n_values):
-        raise ValueError(
+        raise InputError(
             f"{what}: {key!r} holds values outside [0, {n_values - 1}] "
             f"(min {int(value.min())}, max {int(value.max())})"
         )

@@ -6,6 +6,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
+from mixture.errors import InputError
 from mixture.modules.spec import MissingKeyError
 
 
@@ -17,7 +18,7 @@ def read_mask(td: TensorDictBase, key: NestedKey | None) -> torch.Tensor | None:
     if mask is None:
         return None
     if tuple(mask.shape) != tuple(td.batch_size):
-        raise ValueError(
+        raise InputError(
             f"mask {key!r} has shape {tuple(mask.shape)}, expected the batch {tuple(td.batch_size)}"
         )
     return mask.bool()
@@ -68,5 +69,5 @@ def make_adam(params, **kwargs) -> torch.optim.Adam:
     params = list(params)
     try:
         return torch.optim.Adam(params, fused=True, **kwargs)
-    except (RuntimeError, TypeError, ValueError):
+    except RuntimeError:  # this torch has no fused CPU Adam (before 2.4)
         return torch.optim.Adam(params, **kwargs)

@@ -24,6 +24,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
+from mixture.errors import InputError
 from mixture.modules.policy import MixturePolicy
 from mixture.objectives._utils import agent_mean, read_mask
 
@@ -60,7 +61,8 @@ class BCLoss(LossModule):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """``tensordict``: expert ``[B, T]`` segments (time last)."""
-        if tensordict.batch_dims < 1:
-            raise ValueError("BCLoss needs [B, T] demo segments (time last)")
+        if tensordict.batch_dims < 2:
+            raise InputError(f"BCLoss needs [B, T] demo segments (time last); got batch "
+                             f"{list(tensordict.batch_size)}")
         evaluated = self.policy.evaluate(tensordict.copy())
         return TensorDict(self.terms(tensordict, evaluated), batch_size=[])

@@ -33,7 +33,7 @@ from mixture.modules.spec import MissingKeyError
 from mixture.objectives._utils import make_adam, read_mask
 
 
-def _pooled(logits: dict[str, torch.Tensor], mask: torch.Tensor | None, batch_dims: int):
+def _pooled(logits: dict[str, torch.Tensor], mask: torch.Tensor | None):
     """Concatenate every agent's logit into ``[M]`` (and the matching validity weights)."""
     flat, weights = [], []
     for z in logits.values():
@@ -94,8 +94,8 @@ class DiscriminatorLoss(LossModule):
     def terms(self, policy: TensorDictBase, expert: TensorDictBase) -> dict[str, torch.Tensor]:
         d = self.discriminator
         f_pol, f_exp = d.features(self._inputs(policy)), d.features(self._inputs(expert))
-        z_pol, w_pol = _pooled(d.logits(f_pol), read_mask(policy, self.tensor_keys.mask), policy.batch_dims)
-        z_exp, w_exp = _pooled(d.logits(f_exp), read_mask(expert, self.tensor_keys.mask), expert.batch_dims)
+        z_pol, w_pol = _pooled(d.logits(f_pol), read_mask(policy, self.tensor_keys.mask))
+        z_exp, w_exp = _pooled(d.logits(f_exp), read_mask(expert, self.tensor_keys.mask))
         loss = _bce(z_exp, 1.0, w_exp) + _bce(z_pol, 0.0, w_pol)
         out = {
             "loss_discriminator": loss,

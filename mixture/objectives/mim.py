@@ -19,6 +19,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
+from mixture.errors import InputError
 from mixture.modules.policy import MixturePolicy
 from mixture.objectives._utils import agent_mean, read_mask
 
@@ -55,7 +56,8 @@ class MIMLoss(LossModule):
         return {"loss_mim": self.coef * total}
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if tensordict.batch_dims < 1:
-            raise ValueError("MIMLoss needs [B, T] segments (time last)")
+        if tensordict.batch_dims < 2:
+            raise InputError(f"MIMLoss needs [B, T] segments (time last); got batch "
+                             f"{list(tensordict.batch_size)}")
         evaluated = self.policy.evaluate(tensordict.copy())
         return TensorDict(self.terms(tensordict, evaluated), batch_size=[])

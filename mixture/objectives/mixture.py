@@ -38,6 +38,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
+from mixture.errors import InputError
 from mixture.modules.critic import CentralCritic
 from mixture.modules.discriminator import Discriminator
 from mixture.modules.policy import MixturePolicy
@@ -45,7 +46,7 @@ from mixture.objectives._utils import make_adam
 from mixture.objectives.bc import BCLoss
 from mixture.objectives.discriminator import DiscriminatorLoss
 from mixture.objectives.mim import MIMLoss
-from mixture.objectives.ppo import PPOLoss, deprecated_coeff
+from mixture.objectives.ppo import PPOLoss
 
 
 class MixTURELoss(LossModule):
@@ -92,10 +93,9 @@ class MixTURELoss(LossModule):
         gp_coef: float = 0.0,
         **deprecated,
     ) -> None:
-        critic_coeff = deprecated_coeff("critic_coeff", critic_coeff, "critic_coef", deprecated, 1.0)
-        entropy_coeff = deprecated_coeff("entropy_coeff", entropy_coeff, "entropy_coef", deprecated, 0.0)
-        if deprecated:
-            raise TypeError(f"MixTURELoss got unexpected keyword arguments {sorted(deprecated)}")
+        unknown = sorted(set(deprecated) - {"critic_coef", "entropy_coef"})  # the old spellings go to PPOLoss
+        if unknown:
+            raise TypeError(f"MixTURELoss got unexpected keyword arguments {unknown}")
         super().__init__()
         self.policy, self.critic = policy, critic
         self.ppo = PPOLoss(
@@ -106,6 +106,7 @@ class MixTURELoss(LossModule):
             entropy_coeff=entropy_coeff,
             gamma=gamma,
             lmbda=lmbda,
+            **deprecated,
         )
         self.bc = BCLoss(policy, bc_coef)
         self.mim = MIMLoss(policy, mim_decoder, mim_coef) if mim_decoder is not None else None
@@ -130,7 +131,7 @@ class MixTURELoss(LossModule):
     def mim_coef(self, value: float) -> None:
         if self.mim is None:
             if value:
-                raise ValueError("mim_coef > 0 needs a MIM decoder (MixTURELoss(..., mim_decoder=...))")
+                raise InputError("mim_coef > 0 needs a MIM decoder (MixTURELoss(..., mim_decoder=...))")
             return
         self.mim.coef = value
 
@@ -142,7 +143,7 @@ class MixTURELoss(LossModule):
         for sub, names in (
             (self.bc, ("action", "message", "mask")),
             (self.mim, ("mask",)),
-            (self.disc, ("expert", "mask", "action", "message")),
+            (self.disc, ("mask", "action", "message")),  # the expert td is this loss's to read
         ):
             if sub is not None:
                 chosen = {k: v for k, v in keys.items() if k in names}
@@ -192,12 +193,7 @@ class MixTURELoss(LossModule):
     def policy_parameters(self) -> list[torch.nn.Parameter]:
         """Every trainable parameter except the discriminator's (policy, comm, critic, MIM decoder)."""
         skip = {id(p) for p in self.discriminator_parameters()}
-        seen, out = set(), []
-        for p in self.parameters():
-            if id(p) not in skip and id(p) not in seen:
-                seen.add(id(p))
-                out.append(p)
-        return out
+        return [p for p in self.parameters() if id(p) not in skip]  # parameters() yields each one once
 
     def make_optimizers(self, lr: float = 1e-3, discriminator_lr: float = 1e-3, **kwargs):
         """``(Adam(policy_parameters, lr, **kwargs), Adam(discriminator, discriminator_lr) or None)``, both
@@ -229,8 +225,9 @@ class MixTURELoss(LossModule):
 
     def forward(self, tensordict: TensorDictBase, expert: TensorDictBase | None = None) -> TensorDictBase:
         """``tensordict``: policy segments ``[B, T]``; ``expert``: demo segments ``[B', T]`` (optional)."""
-        if tensordict.batch_dims < 1:
-            raise ValueError("MixTURELoss needs [B, T] segments (time last)")
+        if tensordict.batch_dims < 2:
+            raise InputError(f"MixTURELoss needs [B, T] segments (time last); got batch "
+                             f"{list(tensordict.batch_size)}")
         key = self.tensor_keys.expert
         if expert is None and key in tensordict.keys():
             expert = tensordict.get(key)

@@ -44,6 +44,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule, ValueEstimators
 from torchrl.objectives.value.functional import generalized_advantage_estimate
 
+from mixture.errors import InputError
 from mixture.modules.critic import CentralCritic
 from mixture.modules.policy import MixturePolicy
 from mixture.objectives._utils import agent_mean, agent_standardize, read_mask, require
@@ -186,20 +187,20 @@ class PPOLoss(LossModule):
     def compute_advantage(self, td: TensorDictBase) -> TensorDictBase:
         """GAE on a ``[*E, T]`` batch (time last); writes advantage / value_target / state_value."""
         if td.batch_dims < 1:
-            raise ValueError("compute_advantage needs a [*E, T] batch with time as the last dim")
+            raise InputError("compute_advantage needs a [*E, T] batch with time as the last dim")
         keys = self.tensor_keys
-        v = self.critic(self._critic_input(td))
+        v = self.critic(self._critic_input(td, "PPOLoss.compute_advantage"))
         nxt = TensorDict(batch_size=td.batch_size, device=td.device)
         for g in self.spec.groups:
             nxt.set((g, "observation"), require(td, ("next", g, "observation"), "PPOLoss.compute_advantage"))
             # a_{t+1}; a_t where it is unknown: the row's last step, and a step that ends its episode
-            shape = require(td, (g, keys.action), "PPOLoss.compute_advantage").shape + (1,)
+            shape = td.get((g, keys.action)).shape + (1,)  # present: _critic_input checked
             ends = self._flag(td, g, keys.done, shape).squeeze(-1)
             ends = torch.cat([ends[..., :-1, :], torch.ones_like(ends[..., -1:, :])], dim=-2)
             leaves = {"action": keys.action, "message": keys.message} if self.spec.comm_size else {
                 "action": keys.action}
             for name, leaf in leaves.items():
-                a = require(td, (g, leaf), "PPOLoss.compute_advantage")
+                a = td.get((g, leaf))
                 nxt.set((g, name), torch.where(ends, a, torch.cat([a[..., 1:, :], a[..., -1:, :]], dim=-2)))
         v_next = self.critic(nxt)
         for g in self.spec.groups:
@@ -223,16 +224,16 @@ class PPOLoss(LossModule):
             td.set((g, keys.value), value)
         return td
 
-    def _critic_input(self, td: TensorDictBase) -> TensorDictBase:
+    def _critic_input(self, td: TensorDictBase, what: str) -> TensorDictBase:
         """The critic's inputs under its own key names, read from the configured ``action`` / ``message``
-        keys (so ``set_keys(action=...)`` reaches the critic too)."""
+        keys (so ``set_keys(action=...)`` reaches the critic too); a missing key is named with ``what``."""
         keys = self.tensor_keys
         out = TensorDict(batch_size=td.batch_size, device=td.device)
         for g in self.spec.groups:
-            out.set((g, "observation"), require(td, (g, "observation"), "PPOLoss"))
-            out.set((g, "action"), require(td, (g, keys.action), "PPOLoss"))
+            out.set((g, "observation"), require(td, (g, "observation"), what))
+            out.set((g, "action"), require(td, (g, keys.action), what))
             if self.spec.comm_size:
-                out.set((g, "message"), require(td, (g, keys.message), "PPOLoss"))
+                out.set((g, "message"), require(td, (g, keys.message), what))
         return out
 
     @staticmethod
@@ -262,14 +263,14 @@ class PPOLoss(LossModule):
         values = None
         if self.critic_coeff > 0:
             out["loss_critic"] = zero
-            values = self.critic(self._critic_input(td))
+            values = self.critic(self._critic_input(td, "PPOLoss"))
         n_total = 0
         for g, (lp, ent) in lps.items():
             old = require(td, (g, keys.sample_log_prob), "PPOLoss").detach()
             adv = require(td, (g, keys.advantage), "PPOLoss").detach()
             adv = adv.squeeze(-1) if adv.dim() == lp.dim() + 1 else adv
             if adv.shape != lp.shape or old.shape != lp.shape:
-                raise ValueError(
+                raise InputError(
                     f"PPOLoss: group {g!r}: log-prob {tuple(lp.shape)}, stored log-prob "
                     f"{tuple(old.shape)} and advantage {tuple(adv.shape)} do not match"
                 )
@@ -292,7 +293,7 @@ class PPOLoss(LossModule):
                 target = require(td, (g, keys.value_target), "PPOLoss").detach()
                 v = values.get((g, self.critic.value_key))
                 if target.shape != v.shape:
-                    raise ValueError(
+                    raise InputError(
                         f"PPOLoss: group {g!r}: value {tuple(v.shape)} vs value_target {tuple(target.shape)}"
                     )
                 out["loss_critic"] = (
@@ -305,7 +306,8 @@ class PPOLoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """``tensordict``: ``[B, T]`` segments (time last). Returns ``loss_objective``, ``loss_critic``
         [, ``loss_entropy``] and the diagnostics ``clip_fraction``, ``kl_approx`` (batch ``[]``)."""
-        if tensordict.batch_dims < 1:
-            raise ValueError("PPOLoss needs [B, T] segments (time last), got a batch-less TensorDict")
+        if tensordict.batch_dims < 2:
+            raise InputError(f"PPOLoss needs [B, T] segments (time last); got batch "
+                             f"{list(tensordict.batch_size)}")
         evaluated = self.policy.evaluate(tensordict.copy())
         return TensorDict(self.terms(tensordict, evaluated), batch_size=[])

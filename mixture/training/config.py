@@ -1,8 +1,10 @@
-"""Training configuration: one dataclass, per-difficulty defaults of the original (SPEC §8.2, §10.2).
+"""Training configuration: one dataclass, per-difficulty defaults of the original
+(docs/original.md#experiments).
 
-``make_config(env, algo, **overrides)`` fills every ``None`` field from the preset's difficulty and the
-algorithm, validates every value (errors name the field and the allowed values) and returns a
-:class:`TrainConfig`, which is saved as ``config.json`` with every run.
+``make_config(env, algo, **overrides)`` sets the fields given (literally: ``max_grad_norm=None`` is "no
+clipping"), fills every field still ``None`` from the preset's difficulty and the algorithm, validates every
+value (errors name the field and the allowed values) and returns a :class:`TrainConfig`, which is saved as
+``config.json`` with every run.
 """
 
 from __future__ import annotations
@@ -13,10 +15,13 @@ from dataclasses import dataclass, field
 
 from mixture.algorithms import get_algorithm
 from mixture.envs.presets import resolve
+from mixture.errors import InputError
 
 DIFFICULTIES = ("easy", "medium", "hard", "human")
 
-# SPEC §8.2: best learning rates (log10) per (env family, difficulty, algorithm); bc-dc uses 1e-3.
+# Best learning rates (log10) per (env family, difficulty, algorithm), docs/original.md#learning-rates;
+# bc-dc uses 1e-3 (the original BC+DC's policy lr, docs/original.md#training-on-human-data) and the
+# human-study presets 1e-3 for every method.
 _LOG_LR = {
     ("pp", "easy"): {"marl": -3.5, "nc-ma-gail": -4, "ma-gail": -3, "mixture": -3},
     ("pcp", "easy"): {"marl": -3.5, "nc-ma-gail": -4, "ma-gail": -3, "mixture": -3},
@@ -28,8 +33,8 @@ _LOG_LR = {
     ("pcp", "hard"): {"marl": -3, "nc-ma-gail": -3, "ma-gail": -3, "mixture": -3.5},
     ("fc", "hard"): {"marl": -3, "nc-ma-gail": -3, "ma-gail": -3, "mixture": -3},
 }
-# SPEC §8.2: best BC weights (log10), medium/hard; easy has no BC in the original (we use 10^-1 for the
-# paper's MixTURE, which has online BC on every difficulty).
+# Best BC weights (log10), medium/hard (docs/original.md#bc-weights); easy has no BC in the original
+# (we use 10^-1 for the paper's MixTURE, which has online BC on every difficulty).
 _LOG_BC = {
     ("pp", "medium"): {"marl": -0.5, "nc-ma-gail": -1, "ma-gail": -0.5, "mixture": -0.5},
     ("pcp", "medium"): {"marl": -1, "nc-ma-gail": -1, "ma-gail": -1, "mixture": -0.5},
@@ -56,7 +61,7 @@ class TrainConfig:
     algo: str = "mixture"
     seed: int = 0
     # budget
-    iterations: int | None = None  # 500 easy, 200 medium/hard, 250 human (SPEC §8.2, §10.2)
+    iterations: int | None = None  # 500 easy, 200 medium/hard, 250 human (docs/original.md#hyper-parameters)
     frames: int | None = None  # total env frames; overrides iterations when set
     frames_per_batch: int = 4096
     num_envs: int = 64
@@ -67,7 +72,7 @@ class TrainConfig:
     discriminator: str | None = None
     # optimisation
     lr: float | None = None
-    weight_decay: float = 0.0
+    weight_decay: float | None = None  # 0, or 1e-5 on the human-study presets
     segments_per_minibatch: int | None = None  # 8 easy, 32 otherwise
     segment_len: int = 8
     ppo_epochs: int = 3
@@ -78,7 +83,7 @@ class TrainConfig:
     entropy_coef: float = 0.0
     max_grad_norm: float | None = 5.0
     # GAIL
-    discriminator_lr: float = 1e-3  # what the original actually used (SPEC §6.1); Table 4 says 1e-5
+    discriminator_lr: float = 1e-3  # what the original used; Table 4: 1e-5 (docs/original.md#discriminators)
     discriminator_batch: int = 128
     reward_form: str = "log_d"
     normalize_reward: bool = True
@@ -113,7 +118,7 @@ class TrainConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ValueError(f"unknown config fields {unknown}; allowed: {sorted(known)}")
+            raise InputError(f"unknown config fields {unknown}; allowed: {sorted(known)}")
         return cls(**data)
 
 
@@ -126,13 +131,14 @@ def difficulty_of(preset: str) -> str:
 
 def make_config(env: str = "fc-5x5", algo: str = "mixture", **overrides) -> TrainConfig:
     """A validated :class:`TrainConfig` for ``env`` / ``algo`` with the original's per-difficulty
-    defaults; ``overrides`` set any field (unknown fields and bad values raise ``ValueError``)."""
+    defaults; ``overrides`` set any field, literally (``None`` leaves a field that defaults to ``None`` to
+    :func:`fill_defaults`, and is a value where one is allowed: ``max_grad_norm=None`` turns clipping off).
+    Unknown fields and bad values raise ``ValueError``."""
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     for k in overrides:
         if k not in known:
-            raise ValueError(f"unknown config field {k!r}; allowed: {', '.join(sorted(known))}")
-    cfg = TrainConfig(env=env, algo=algo, **{k: v for k, v in overrides.items() if v is not None})
-    return fill_defaults(cfg)
+            raise InputError(f"unknown config field {k!r}; allowed: {', '.join(sorted(known))}")
+    return fill_defaults(TrainConfig(env=env, algo=algo, **overrides))
 
 
 def fill_defaults(cfg: TrainConfig) -> TrainConfig:
@@ -158,11 +164,11 @@ def fill_defaults(cfg: TrainConfig) -> TrainConfig:
         c.mim_coef = (0.1 if easy else 0.01) if algo.mim else 0.0
     table_algo = algo.name if algo.name in ("marl", "nc-ma-gail", "ma-gail", "mixture") else "mixture"
     if c.lr is None:
-        c.lr = 1e-3 if diff == "human" else 10 ** _LOG_LR[(family, diff)][table_algo]
+        c.lr = 1e-3 if diff == "human" or algo.name == "bc-dc" else 10 ** _LOG_LR[(family, diff)][table_algo]
     if c.bc_coef is None:
         c.bc_coef = 0.1 if diff in ("easy", "human") else 10 ** _LOG_BC[(family, diff)][table_algo]
-    if diff == "human" and cfg.weight_decay == 0.0:
-        c.weight_decay = 1e-5  # the user-study optimiser (SPEC §10.2)
+    if c.weight_decay is None:  # the user-study optimiser (docs/original.md#training-on-human-data)
+        c.weight_decay = 1e-5 if diff == "human" else 0.0
     validate(c)
     return c
 
@@ -173,31 +179,31 @@ def validate(c: TrainConfig) -> None:
     resolve(c.env, **c.env_overrides)
     for name, allowed in _CHOICES.items():
         if getattr(c, name) not in allowed:
-            raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {getattr(c, name)!r}")
+            raise InputError(f"{name} must be one of {', '.join(allowed)}; got {getattr(c, name)!r}")
     positive_ints = ("iterations", "frames_per_batch", "num_envs", "width", "discriminator_width",
                      "segments_per_minibatch", "segment_len", "ppo_epochs", "discriminator_batch",
                      "eval_every", "eval_episodes", "checkpoint_every", "threads", "demo_timesteps")
     for name in positive_ints:
         v = getattr(c, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name} must be a positive integer; got {v!r}")
+            raise InputError(f"{name} must be a positive integer; got {v!r}")
     if c.frames is not None and (not isinstance(c.frames, int) or c.frames < 1):
-        raise ValueError(f"frames must be a positive integer; got {c.frames!r}")
+        raise InputError(f"frames must be a positive integer; got {c.frames!r}")
     if c.frames_per_batch % c.num_envs:
-        raise ValueError(f"frames_per_batch ({c.frames_per_batch}) must be a multiple of num_envs "
+        raise InputError(f"frames_per_batch ({c.frames_per_batch}) must be a multiple of num_envs "
                          f"({c.num_envs})")
     if (c.frames_per_batch // c.num_envs) % c.segment_len:
-        raise ValueError(f"frames_per_batch / num_envs ({c.frames_per_batch // c.num_envs}) must be a "
+        raise InputError(f"frames_per_batch / num_envs ({c.frames_per_batch // c.num_envs}) must be a "
                          f"multiple of segment_len ({c.segment_len})")
     for name in ("lr", "discriminator_lr", "bc_coef", "mim_coef", "gamma", "lmbda", "clip_epsilon",
                  "critic_coef", "entropy_coef", "weight_decay"):
         v = getattr(c, name)
         if not isinstance(v, (int, float)) or v < 0 or v != v:
-            raise ValueError(f"{name} must be a non-negative number; got {v!r}")
+            raise InputError(f"{name} must be a non-negative number; got {v!r}")
     if not 0 < c.gamma <= 1 or not 0 <= c.lmbda <= 1:
-        raise ValueError(f"gamma must be in (0, 1] and lmbda in [0, 1]; got {c.gamma}, {c.lmbda}")
+        raise InputError(f"gamma must be in (0, 1] and lmbda in [0, 1]; got {c.gamma}, {c.lmbda}")
     if c.max_grad_norm is not None and c.max_grad_norm <= 0:
-        raise ValueError(f"max_grad_norm must be positive or None; got {c.max_grad_norm!r}")
+        raise InputError(f"max_grad_norm must be positive or None; got {c.max_grad_norm!r}")
     algo = get_algorithm(c.algo)
     if algo.reward == "gail" and c.discriminator == "none":
-        raise ValueError(f"algorithm {c.algo!r} needs a discriminator: mixed, decentralized or centralized")
+        raise InputError(f"algorithm {c.algo!r} needs a discriminator: mixed, decentralized or centralized")

@@ -10,6 +10,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from mixture.envs import make
+from mixture.envs.episodes import first_episodes
 
 
 def make_policy_env(preset: str, num_envs: int, seed: int, primers=(), **overrides) -> TransformedEnv:
@@ -25,26 +26,11 @@ def evaluate(policy: TensorDictModuleBase, env: TransformedEnv, *, greedy: bool 
     Returns ``{"episode_len_mean", "episode_len_std", "success_rate", "episodes"}`` where a failed
     episode's length is the time limit (the env truncates it there).
     """
-    base = env.base_env
-    B, T = base.num_envs, base.config.max_steps
+    B = env.base_env.num_envs
     mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
     with set_exploration_type(mode):
-        td = env.reset()
-        length = torch.zeros(B, dtype=torch.long)
-        won = torch.zeros(B, dtype=torch.bool)
-        finished = torch.zeros(B, dtype=torch.bool)
-        for _ in range(T):
-            td = policy(td)
-            td, td_next = env.step_and_maybe_reset(td)
-            nxt = td["next"]
-            done = nxt["done"].view(B) & ~finished
-            length = torch.where(done, nxt["episode_len"].view(B), length)
-            won |= done & nxt["won"].view(B)
-            finished |= done
-            if finished.all():
-                break
-            td = td_next
-    length = torch.where(finished, length, torch.full_like(length, T)).float()
+        length, won = first_episodes(env, policy)
+    length = length.float()
     return {"episode_len_mean": length.mean().item(),
             "episode_len_std": length.std(unbiased=False).item() if B > 1 else 0.0,
             "success_rate": won.float().mean().item(), "episodes": B}

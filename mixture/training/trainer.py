@@ -1,4 +1,5 @@
-"""The MixTURE trainer: one loop over TorchRL pieces (paper Algorithm 1, SPEC §7).
+"""The MixTURE trainer: one loop over TorchRL pieces (paper Algorithm 1,
+docs/original.md#training-procedures).
 
 Per iteration::
 
@@ -17,6 +18,7 @@ exactly where the killed one stopped.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -28,6 +30,7 @@ from torchrl.collectors import Collector
 
 from mixture.algorithms import get_algorithm
 from mixture.envs.presets import resolve
+from mixture.errors import InputError
 from mixture.modules import (
     GAILReward,
     RewardNormalizer,
@@ -46,21 +49,30 @@ EVAL_SEED_OFFSET = 1_000_003
 
 
 class NonFiniteLossError(RuntimeError):
-    """A loss became NaN / inf; the run stops and keeps its last good checkpoint."""
+    """A loss, a gradient or a weight became NaN / inf; the run stops and keeps its last good checkpoint."""
 
 
 class IndexSampler:
     """Indices without replacement from a shuffled pool, reshuffled when exhausted; the pointer persists
-    across iterations (the original's expert sampling, SPEC §6.1)."""
+    across iterations (the original's expert sampling, docs/original.md#discriminator-training).
+
+    A draw of ``k <= n`` indices never repeats one (when fewer than ``k`` remain in the pool, the pool is
+    reshuffled first, as the original). A draw of ``k > n`` (a dataset smaller than one batch) is
+    ``k // n`` whole fresh permutations followed by a ``k % n`` draw from the pool: every index appears
+    ``k // n`` or ``k // n + 1`` times.
+    """
 
     def __init__(self, n: int, generator: torch.Generator):
+        if n < 1:
+            raise InputError(f"IndexSampler needs a non-empty pool; got n={n}")
         self.n, self.gen = n, generator
         self.perm = torch.randperm(n, generator=generator)
         self.pos = 0
 
     def next(self, k: int) -> torch.Tensor:
         if k > self.n:
-            return torch.randint(0, self.n, (k,), generator=self.gen)
+            passes = [torch.randperm(self.n, generator=self.gen) for _ in range(k // self.n)]
+            return torch.cat([*passes, self.next(k % self.n)])
         if self.pos + k > self.n:
             self.perm = torch.randperm(self.n, generator=self.gen)
             self.pos = 0
@@ -79,16 +91,6 @@ class IndexSampler:
         self.perm, self.pos = state["perm"].clone(), int(state["pos"])
 
 
-def make_adam(params, **kwargs) -> torch.optim.Adam:
-    """Adam with the fused CPU kernel when this torch has it (3x faster than the per-tensor loop on the
-    ~50 small tensors of a MixTURE model), else the default implementation."""
-    params = list(params)
-    try:
-        return torch.optim.Adam(params, fused=True, **kwargs)
-    except (RuntimeError, TypeError, ValueError):
-        return torch.optim.Adam(params, **kwargs)
-
-
 def env_overrides(cfg: TrainConfig) -> dict:
     """The env overrides of a run: the config's plus the 26-message channel for heuristic-comm methods
     (with the null message on the human-study presets, as the original user-study runs)."""
@@ -97,6 +99,36 @@ def env_overrides(cfg: TrainConfig) -> dict:
         over.setdefault("comm_size", 26)
         over.setdefault("null_message", resolve(cfg.env).family == "simple_fc")
     return over
+
+
+def with_demo_env(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with the env's message channel taken from the metadata of its demo set ``cfg.demos``.
+
+    A set with messages (converted withComm recordings, expert demos with K-means messages) was recorded in
+    an env with ``comm_size`` / ``null_message``, and every method trains in that env: the fields that
+    ``cfg.env_overrides`` does not set are filled from the set's metadata (and so saved in config.json, for
+    ``mixture eval`` and ``--resume``). Fields the user set are kept; a difference is then refused by
+    ``load_demos`` with the fields that differ. A method that learns the demonstrators' messages
+    (``env_messages``: ``ma-gail``) refuses a set without messages.
+    """
+    if not cfg.demos:
+        return cfg
+    from mixture.data.demos import DatasetError, demo_env
+
+    algo = get_algorithm(cfg.algo)
+    _, over = demo_env(cfg.demos)
+    needs_demos = algo.reward == "gail" or cfg.bc != "none"
+    if needs_demos and algo.env_messages and not over and "comm_size" not in cfg.env_overrides:
+        raise DatasetError(
+            f"algorithm {cfg.algo!r} learns the demonstrators' messages, but demo set {cfg.demos} has none "
+            f"(comm_size: dataset None, {cfg.algo} needs 26); use a set with messages (mixture "
+            "convert-recordings --mode withcomm, or mixture demos --comm-size 26) or a method without env "
+            "messages (mixture, nc-ma-gail, bc-dc)")
+    merged = {**over, **cfg.env_overrides}
+    if merged == cfg.env_overrides:
+        return cfg
+    resolve(cfg.env, **merged)  # validates the merged overrides
+    return dataclasses.replace(cfg, env_overrides=merged)
 
 
 def demo_cache_dir() -> Path:
@@ -148,7 +180,7 @@ class Trainer:
 
     def __init__(self, cfg: TrainConfig, out: str | os.PathLike, *, demos: TensorDictBase | None = None,
                  log=print, progress: bool = False):
-        self.cfg = cfg = fill_defaults(cfg)
+        self.cfg = cfg = with_demo_env(fill_defaults(cfg))
         self.out = Path(out)
         self.log = log
         self.progress = progress
@@ -161,10 +193,11 @@ class Trainer:
         self.demos = None
         if needs_demos:
             self.demos = demos if demos is not None else obtain_demos(cfg, self.overrides, progress, log)
-            from mixture.data.demos import check_compatible, demo_metadata
+            from mixture.data.demos import check_compatible, check_layout, demo_metadata
             meta = demo_metadata(self.demos)
             if meta is not None:
                 check_compatible(meta, self.demos, env_cfg)
+            check_layout(self.demos, env_cfg)  # also without metadata (a hand-built set or a clone)
 
         # Modules and losses.
         # The trainer feeds env / dataset tensors it has validated once, so the modules skip their per-call
@@ -181,7 +214,7 @@ class Trainer:
         self.loss = MixTURELoss(
             self.policy, self.critic, self.disc, self.mim,
             bc_coef=cfg.bc_coef if cfg.bc == "online" else 0.0, mim_coef=cfg.mim_coef, discriminator_coef=0.0,
-            clip_epsilon=cfg.clip_epsilon, critic_coef=cfg.critic_coef, entropy_coef=cfg.entropy_coef,
+            clip_epsilon=cfg.clip_epsilon, critic_coeff=cfg.critic_coef, entropy_coeff=cfg.entropy_coef,
             gamma=cfg.gamma, lmbda=cfg.lmbda,
         )
         self.bc_loss = BCLoss(self.policy, 1.0)
@@ -189,9 +222,8 @@ class Trainer:
         self.reward = GAILReward(self.disc, form=cfg.reward_form) if self.disc is not None else None
         self.normalizer = RewardNormalizer(env_cfg, cfg.gamma) if cfg.normalize_reward and algo.ppo else None
         self.params = self.loss.policy_parameters()
-        self.optim = make_adam(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.disc_optim = (make_adam(self.disc.parameters(), lr=cfg.discriminator_lr)
-                           if self.disc is not None else None)
+        self.optim, self.disc_optim = self.loss.make_optimizers(cfg.lr, cfg.discriminator_lr,
+                                                                weight_decay=cfg.weight_decay)
 
         # Data.
         self.gen = torch.Generator().manual_seed(cfg.seed)
@@ -237,20 +269,32 @@ class Trainer:
     def _check(self, out: TensorDictBase, where: str) -> None:
         bad = [k for k, v in out.items() if k.startswith("loss_") and not torch.isfinite(v).all()]
         if bad:
-            raise NonFiniteLossError(
-                f"non-finite {', '.join(bad)} at iteration {self.iteration + 1} ({where}); stopping. The "
-                f"last good checkpoint is kept in {self.out / 'checkpoints'} (lower --lr, or check the "
-                "demos).")
+            raise self._nonfinite(", ".join(bad), where)
 
-    def _step(self, total: torch.Tensor) -> float:
+    def _nonfinite(self, what: str, where: str) -> NonFiniteLossError:
+        return NonFiniteLossError(
+            f"non-finite {what} at iteration {self.iteration + 1} ({where}); stopping. The last good "
+            f"checkpoint is kept in {self.out / 'checkpoints'} (lower --lr, or check the demos).")
+
+    def _step(self, total: torch.Tensor, where: str = "policy update") -> float:
+        """Backward, clip, Adam step; a non-finite gradient norm stops the run before the step."""
         self.optim.zero_grad(set_to_none=True)
         total.backward()
         if self.cfg.max_grad_norm is not None:
             norm = float(torch.nn.utils.clip_grad_norm_(self.params, self.cfg.max_grad_norm))
         else:  # no clipping (the original's medium / hard runs); the norm is still logged
             norm = float(torch.nn.utils.get_total_norm([p.grad for p in self.params if p.grad is not None]))
+        if not math.isfinite(norm):
+            raise self._nonfinite("gradient norm", where)
         self.optim.step()
         return norm
+
+    def _check_weights(self) -> None:
+        """Refuse to go on (and to checkpoint) with a non-finite weight anywhere in the loss."""
+        bad = [n for n, p in self.loss.named_parameters() if not torch.isfinite(p).all()]
+        if bad:
+            raise self._nonfinite(f"weights {', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''}",
+                                  "after the update")
 
     # ------------------------------------------------------------------ updates
     @torch.no_grad()
@@ -323,7 +367,7 @@ class Trainer:
         for _ in range(n):
             out = self.bc_loss(self.demo_segments[self.bc_sampler.next(mb)])
             self._check(out, "behaviour cloning")
-            self._step(out["loss_bc"])
+            self._step(out["loss_bc"], "behaviour cloning")
             total += float(out["loss_bc"].detach())
         return {"loss_bc": total / n}
 
@@ -367,7 +411,7 @@ class Trainer:
             diff = [f.name for f in saved.__dataclass_fields__.values()
                     if getattr(saved, f.name) != getattr(self.cfg, f.name) and f.name != "out"]
             if diff:
-                raise ValueError(f"--resume: the checkpoint was written with a different config ({diff})")
+                raise InputError(f"--resume: the checkpoint was written with a different config ({diff})")
         self.iteration, self.frames = state["iteration"], state["frames"]
         self.train_time = state["train_time"]
         self.best, self.last_eval, self.timings = state["best"], state["last_eval"], state["timings"]
@@ -410,6 +454,7 @@ class Trainer:
         t0 = time.perf_counter()
         if not self.algo.ppo:
             row.update(self._bc_epoch())
+            self._check_weights()
             self.train_time += time.perf_counter() - t0
             self.timings["policy"] += time.perf_counter() - t0
             return row
@@ -425,6 +470,7 @@ class Trainer:
             row.update(self._update_discriminator(data))
         t2 = time.perf_counter()
         row.update(self._update_policy(data))
+        self._check_weights()
         t3 = time.perf_counter()
         self.frames += data.numel()
         self.timings["collect"] += t1 - t0

@@ -83,16 +83,23 @@ def test_generate_is_deterministic_and_seeded():
     assert a.shape != c.shape or not (a == c).all()
 
 
-def test_generate_uses_expert_when_available():
+def test_generate_uses_the_expert_by_default():
     td = generate_demos("pp-5x5", 100, seed=0, num_envs=4)
     meta = demo_metadata(td)
     fake = make("pp-5x5").fake_tensordict()
     expected = {k for k in _key_set(fake) if k not in ("state", ("next", "state"))}
     assert _key_set(td) == expected | {EPISODE_KEY, "is_init"}  # nothing the policy wrote besides actions
-    if demos_mod.expert_available():
-        assert meta["expert"]["name"] != "random" and meta["expert"]["variant"] == "original"
-    else:
-        assert meta["expert"]["name"] == "random"
+    assert meta["expert"] == {"name": "predator_prey", "variant": "original"}
+
+
+def test_a_broken_expert_import_fails_instead_of_recording_random_actions(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "mixture.experts", None)  # import raises ImportError
+    with pytest.raises(ImportError):
+        generate_demos("pp-5x5", 50, seed=0, num_envs=2)
+    assert demo_metadata(generate_demos("pp-5x5", 50, seed=0, num_envs=2, policy="random"))["expert"][
+        "name"] == "random"
 
 
 def test_generate_rejects_bad_input():

@@ -10,17 +10,21 @@ from mixture.envs import make
 from mixture.experts import make_expert
 from mixture.experts.evaluate import episode_lengths
 
-#: Paper Table 3 means (steps); the smoke check only asks for the right ballpark, the ±4 % bar is
-#: benchmarks/expert_table.py's job.
-TABLE3_5X5 = {"pp-5x5": 8.573, "pcp-5x5": 9.677, "fc-5x5": 14.439}
+#: Paper Table 3 means (steps) and the episodes this test spends on each (the FC expert is ~20x slower).
+#: benchmarks/expert_table.py measures all nine presets on 1000 episodes (every one within 2 %).
+TABLE3_5X5 = {"pp-5x5": (8.573, 1000), "pcp-5x5": (9.677, 1000), "fc-5x5": (14.439, 300)}
 
 
 @pytest.mark.parametrize("preset", list(TABLE3_5X5))
-def test_experts_finish_most_5x5_episodes(preset):
-    lengths, won = episode_lengths(preset, 200, seed=123, return_won=True)
-    assert len(lengths) == 200
-    assert won.mean() >= 0.9
-    assert abs(lengths.mean() / TABLE3_5X5[preset] - 1) < 0.2
+def test_experts_reproduce_table3_on_5x5(preset):
+    """The ±4 % bar of docs/experts.md, widened only by the sampling error of the mean (3 standard
+    errors: fc-5x5's episode lengths have a std of ~9 steps)."""
+    ref, n = TABLE3_5X5[preset]
+    lengths, won = episode_lengths(preset, n, seed=123, return_won=True)
+    assert len(lengths) == n
+    assert won.mean() >= 0.95
+    sem = lengths.std() / len(lengths) ** 0.5
+    assert abs(lengths.mean() - ref) < 0.04 * ref + 3 * sem, (lengths.mean(), ref, sem)
 
 
 def test_rollout_with_auto_reset_and_no_break():

@@ -27,13 +27,15 @@ def test_every_algorithm_trains_end_to_end(algo, tmp_path):
     assert summary["iterations"] == 2
     for key in ("episode_len_mean", "episode_len_std", "success_rate", "frames", "env_steps_per_s"):
         assert key in summary
-    assert 1 <= summary["episode_len_mean"] <= 40
     saved = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert saved["episode_len_mean"] == summary["episode_len_mean"]
     assert (tmp_path / "run" / "checkpoints" / "best.pt").exists()
     assert (tmp_path / "run" / "config.json").exists()
     rows = read_metrics(tmp_path / "run" / "metrics.csv")
     assert [r["iteration"] for r in rows] == [0, 1, 2]
+    # the summary reports the last evaluation, and the best one over the run
+    assert summary["episode_len_mean"] == pytest.approx(rows[-1]["episode_len_mean"])
+    assert summary["best_episode_len_mean"] == pytest.approx(min(r["episode_len_mean"] for r in rows))
 
 
 def test_same_seed_same_metrics(tmp_path):
@@ -122,7 +124,15 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     assert main(argv) == 2  # the run exists: refuse to overwrite without --resume
     assert main(["eval", str(run), "--episodes", "5"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert result["episodes"] == 5 and 1 <= result["episode_len_mean"] <= 20
+    assert result["episodes"] == 5
+    # the same evaluation by hand: the best checkpoint's policy on 5 envs seeded as `mixture eval` does
+    from mixture.training.evaluation import evaluate, make_policy_env
+    from mixture.training.trainer import load_run
+
+    _, policy, _ = load_run(run, "best")
+    torch.manual_seed(12345)
+    env = make_policy_env("pp-5x5", 5, 12345, [policy.make_tensordict_primer()])
+    assert result["episode_len_mean"] == pytest.approx(evaluate(policy, env)["episode_len_mean"])
     assert main(["eval", str(run), str(run), "--episodes", "5"]) == 0
     agg = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert agg["runs"] == 2 and agg["episode_len_iqm"] == result["episode_len_mean"]
@@ -130,14 +140,16 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     assert main(["plot", str(run), "--out", str(tmp_path / "p.png")]) == 0
 
 
-def test_example_script_runs(tmp_path):
+@pytest.mark.parametrize("extra", [[], ["--mim-coef", "0", "--bc-coef", "0"]])
+def test_example_script_runs(tmp_path, extra):
     import subprocess
     import sys
     from pathlib import Path
 
     script = Path(__file__).resolve().parents[2] / "examples" / "train_fc.py"
     out = subprocess.run([sys.executable, str(script), "--iterations", "1", "--num-envs", "8",
-                          "--frames-per-batch", "128", "--segments-per-minibatch", "4"],
+                          "--frames-per-batch", "128", "--segments-per-minibatch", "4",
+                          "--demo-timesteps", "500", *extra],
                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "iteration    1" in out.stdout and "steps-to-finish" in out.stdout
@@ -244,3 +256,20 @@ def test_training_without_gradient_clipping_runs(tmp_path, monkeypatch):
     assert summary["iterations"] == 2
     rows = read_metrics(tmp_path / "run" / "metrics.csv")[1:]
     assert all(r["grad_norm"] > 0 for r in rows)  # still logged
+
+
+def test_cli_shows_bad_input_as_one_line_and_bugs_with_a_traceback(tmp_path, capsys, monkeypatch):
+    from mixture.errors import InputError
+
+    assert main(["train", "--env", "fc-5x5", "--lr", "-1", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "lr must be a non-negative number" in err
+
+    def internal_bug(self, resume=False):
+        raise ValueError("an internal ValueError")
+
+    monkeypatch.setattr(Trainer, "run", internal_bug)
+    with pytest.raises(ValueError, match="an internal ValueError") as info:
+        main(["train", "--env", "fc-5x5", "--out", str(tmp_path / "b"), "--no-progress",
+              "--demo-timesteps", "300", "--num-envs", "8", "--eval-episodes", "4"])
+    assert not isinstance(info.value, InputError)

@@ -1,0 +1,39 @@
+"""``benchmarks/human_study.py`` on a tiny budget: synthetic participants -> datasets -> training -> table,
+and a rerun continues (skips what is done) instead of starting over."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
+
+
+def test_study_pipeline_runs_and_resumes(tmp_path, capsys):
+    sys.path.insert(0, str(BENCH))
+    try:
+        import human_study
+    finally:
+        sys.path.remove(str(BENCH))
+    argv = ["--out", str(tmp_path), "--levels", "easy", "--conditions", "nocomm", "withcomm",
+            "--methods", "bc-dc", "nc-ma-gail", "--seeds", "0", "--participants", "2", "--iterations", "1",
+            "--bc-epochs", "1", "--num-envs", "8", "--frames-per-batch", "128",
+            "--segments-per-minibatch", "4", "--width", "16", "--train-eval-episodes", "4",
+            "--eval-episodes", "4"]
+    assert human_study.main(argv) == 0
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert [(r["condition"], r["method"]) for r in res["table"]] == [
+        ("nocomm", "bc-dc"), ("nocomm", "nc-ma-gail"), ("withcomm", "bc-dc"), ("withcomm", "nc-ma-gail")]
+    assert res["synthetic"] and all(d["games"] == 2 for d in res["datasets"].values())
+    for r in res["table"]:  # one seed: the CI is over the evaluation's episodes, around the mean
+        assert r["ci95"][0] <= r["iqm"] <= r["ci95"][1] and r["per_seed"] == [r["iqm"]]
+    cfg = json.loads((tmp_path / "runs" / "easy_withcomm_nc-ma-gail_s0" / "config.json").read_text())
+    assert cfg["env_overrides"] == {"comm_size": 26, "null_message": True}
+    recordings = sorted(p.name for p in (tmp_path / "recordings").rglob("*.jsonl"))
+    mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("summary.json")}
+    capsys.readouterr()
+    assert human_study.main(argv) == 0  # the same command again: nothing is redone
+    assert sorted(p.name for p in (tmp_path / "recordings").rglob("*.jsonl")) == recordings
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("summary.json")} == mtimes
+    assert "| easy | withcomm | nc-ma-gail |" in (tmp_path / "results.md").read_text()

@@ -1,0 +1,158 @@
+"""Trainer paths the end-to-end runs do not pin down: PPO's ratio before the first update on the trainer's
+own segment cut, offline BC pretraining, a discriminator that learns to tell expert from policy, the
+non-finite-gradient guard, the optimisers' settings and demo sets without metadata."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+from trainopts import TINY
+
+from mixture.data import DatasetError, generate_demos
+from mixture.data.segments import split_segments
+from mixture.objectives import BCLoss
+from mixture.training.config import make_config
+from mixture.training.trainer import IndexSampler, NonFiniteLossError, Trainer
+
+
+def _segments(tr: Trainer):
+    """One collected iteration, rewarded and with advantages, cut as ``_update_policy`` cuts it."""
+    data = tr.collector.rollout()
+    tr._rewards(data)
+    with torch.no_grad():
+        tr.loss.compute_advantage(data)
+    E, T = data.shape
+    L = tr.cfg.segment_len
+    return data.exclude("next").reshape(E, T // L, L).reshape(-1, L)
+
+
+@pytest.mark.parametrize("env, algo", [("fc-5x5", "mixture"), ("pcp-5x5", "ma-gail"),
+                                       ("pp-10x10", "mixture")])
+def test_ratio_is_one_before_the_first_update(env, algo, tmp_path):
+    """Re-running the policy over the stored segments (hidden state at each segment start, is_init inside)
+    reproduces the collector's log-probs exactly: no clipped step, zero KL."""
+    cfg = make_config(env, algo, seed=0, **(TINY | {"frames_per_batch": 256, "width": 16}))
+    tr = Trainer(cfg, tmp_path / "run")
+    segs = _segments(tr)
+    with torch.no_grad():
+        out = tr.loss(segs, expert=None)
+    assert out["clip_fraction"].item() == 0.0
+    assert abs(out["kl_approx"].item()) < 1e-6
+
+
+def test_offline_bc_pretrains_once_and_lowers_the_demo_nll(tmp_path, monkeypatch):
+    cfg = make_config("pp-5x5", "mixture", seed=0, **(TINY | {"iterations": 2}), bc="offline",
+                      bc_pretrain_epochs=3)
+    tr = Trainer(cfg, tmp_path / "run")
+    calls = []
+    real = tr._bc_epoch
+    monkeypatch.setattr(tr, "_bc_epoch", lambda: calls.append(tr.iteration) or real())
+    nll = BCLoss(tr.policy)
+    demo_segs = split_segments(tr.demos, cfg.segment_len)
+    with torch.no_grad():
+        before = nll(demo_segs)["loss_bc"].item()
+    tr.train_iteration()
+    with torch.no_grad():
+        after_pretraining = nll(demo_segs)["loss_bc"].item()
+    tr.iteration += 1
+    tr.train_iteration()
+    assert calls == [0, 0, 0]  # three epochs before the first PPO iteration, none afterwards
+    assert after_pretraining < before - 0.1
+
+
+def test_a_trained_discriminator_rewards_expert_transitions_above_the_policys(tmp_path):
+    cfg = make_config("pp-5x5", "nc-ma-gail", seed=0, **(TINY | {"frames_per_batch": 1024,
+                                                                  "demo_timesteps": 2000}))
+    tr = Trainer(cfg, tmp_path / "run")
+    batches = [tr.collector.rollout() for _ in range(2)]
+    for k in range(20):  # 160 discriminator steps; the policy stays the random initial one
+        tr._update_discriminator(batches[k % 2])
+    fresh = tr.collector.rollout()  # held out
+    expert = tr.demo_flat[torch.randperm(tr.demo_flat.shape[0])[:512]].clone()
+    with torch.no_grad():
+        r_pol = tr.reward(fresh.clone())["next", "predator", "reward"].mean().item()
+        r_exp = tr.reward(expert)["next", "predator", "reward"].mean().item()
+    # rewards are log D: expert transitions near log 1 = 0, the policy's far below
+    assert r_exp > r_pol + 0.5
+
+
+def test_a_non_finite_gradient_stops_the_run_before_any_weight_is_written(tmp_path):
+    """A finite loss with a NaN gradient must not reach the weights nor last.pt."""
+    cfg = make_config("fc-5x5", "mixture", seed=0, **(TINY | {"iterations": 3}))
+    tr = Trainer(cfg, tmp_path / "run")
+    weight = next(p for n, p in tr.loss.named_parameters() if "heads" in n)
+    weight.register_hook(lambda g: g * float("nan") if tr.iteration >= 1 else g)
+    with pytest.raises(NonFiniteLossError, match="non-finite gradient norm at iteration 2"):
+        tr.run()
+    state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=False)
+    assert state["iteration"] == 1
+    assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
+    assert all(torch.isfinite(p).all() for p in tr.loss.parameters())
+
+
+def test_a_non_finite_discriminator_weight_is_never_checkpointed(tmp_path, monkeypatch):
+    cfg = make_config("fc-5x5", "mixture", seed=0, **(TINY | {"iterations": 3}))
+    tr = Trainer(cfg, tmp_path / "run")
+    real = tr._update_discriminator
+
+    def poisons(data):
+        out = real(data)
+        if tr.iteration >= 1:
+            with torch.no_grad():
+                next(tr.disc.parameters()).fill_(float("inf"))
+        return out
+
+    monkeypatch.setattr(tr, "_update_discriminator", poisons)
+    with pytest.raises(NonFiniteLossError, match="non-finite weights .*disc"):
+        tr.run()
+    state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=False)
+    assert state["iteration"] == 1
+    assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
+
+
+def test_optimisers_follow_the_config(tmp_path):
+    cfg = make_config("fc-5x5", "mixture", seed=0, **TINY, lr=2e-4, discriminator_lr=3e-5)
+    tr = Trainer(cfg, tmp_path / "run")
+    assert tr.optim.param_groups[0]["lr"] == 2e-4 and tr.optim.param_groups[0]["weight_decay"] == 0.0
+    assert tr.disc_optim.param_groups[0]["lr"] == 3e-5
+    assert {id(p) for p in tr.disc_optim.param_groups[0]["params"]} == {id(p) for p in tr.disc.parameters()}
+    human = make_config("fc-human-easy", "mixture", weight_decay=0.0)
+    assert human.weight_decay == 0.0  # an explicit 0 is kept (the human default is 1e-5)
+    assert make_config("fc-human-easy", "mixture").weight_decay == 1e-5
+    assert make_config("fc-5x5", "mixture", max_grad_norm=None).max_grad_norm is None
+    assert make_config("pcp-10x10", "bc-dc").lr == 1e-3  # BC+DC: the original's policy lr
+
+
+def test_a_demo_set_without_metadata_is_still_checked(tmp_path):
+    demos = generate_demos("pp-5x5", 200, seed=0).clone()  # clone(): the metadata is gone
+    cfg = make_config("pp-5x5", "mixture", seed=0, **TINY)
+    Trainer(cfg, tmp_path / "ok", demos=demos)  # fits
+    bad = demos.clone()
+    bad["predator", "action"][0] = 99
+    with pytest.raises(DatasetError, match=r"predator/action: integers in \[0, 5\)"):
+        Trainer(cfg, tmp_path / "bad", demos=bad)
+    other = generate_demos("pp-10x10", 200, seed=0).clone()
+    with pytest.raises(DatasetError, match="predator/observation"):
+        Trainer(cfg, tmp_path / "other", demos=other)
+
+
+def test_index_sampler_never_repeats_within_a_pool_and_covers_small_pools_evenly():
+    gen = torch.Generator().manual_seed(0)
+    s = IndexSampler(10, gen)
+    first = torch.cat([s.next(3) for _ in range(3)])
+    assert first.unique().numel() == 9  # three draws of a pass: no repeat
+    big = s.next(25)  # a pool smaller than the draw: whole passes, then the remainder
+    counts = torch.bincount(big, minlength=10)
+    assert set(counts.tolist()) <= {2, 3} and counts.sum() == 25
+    assert sorted(big[:10].tolist()) == list(range(10))
+    with pytest.raises(ValueError, match="non-empty"):
+        IndexSampler(0, gen)
+
+
+def test_config_none_overrides_are_literal():
+    base = make_config("fc-5x5", "mixture")
+    assert dataclasses.replace(base, max_grad_norm=None) == make_config("fc-5x5", "mixture",
+                                                                         max_grad_norm=None)
+    assert make_config("fc-5x5", "mixture", lr=None).lr == base.lr  # None fields are still filled

@@ -21,7 +21,7 @@ import math
 import torch
 from tensordict import TensorDictBase
 
-from mixture.envs.presets import EnvConfig
+from mixture.envs.presets import PAPER_COMM_SIZE, EnvConfig
 from mixture.errors import InputError
 
 #: Frames stacked per message (the paper's k = 2).
@@ -71,7 +71,7 @@ def _kmeans_pp(x: torch.Tensor, k: int, gen: torch.Generator, x_sq: torch.Tensor
     return centers
 
 
-def kmeans(x: torch.Tensor, k: int = 26, *, seed: int = 0, n_init: int = 1, max_iter: int = 300,
+def kmeans(x: torch.Tensor, k: int = PAPER_COMM_SIZE, *, seed: int = 0, n_init: int = 1, max_iter: int = 300,
            tol: float = 1e-4) -> tuple[torch.Tensor, torch.Tensor, float]:
     """K-means of the rows of ``x [n, d]`` into ``k`` clusters.
 
@@ -138,7 +138,7 @@ def _env_obs(cfg: EnvConfig, group: str, obs: torch.Tensor) -> torch.Tensor:
     return obs[..., obs.shape[-1] - cfg.env_obs_dim(group):]
 
 
-def kmeans_messages(demos: TensorDictBase, cfg: EnvConfig, comm_size: int = 26, *, seed: int = 0,
+def kmeans_messages(demos: TensorDictBase, cfg: EnvConfig, comm_size: int = PAPER_COMM_SIZE, *, seed: int = 0,
                     null_message: bool = False, **kmeans_kwargs) -> dict[str, torch.Tensor]:
     """K-means messages of a flat demo set (docs/original.md#k-means-messages).
 
@@ -212,8 +212,8 @@ def message_observation(messages: dict[str, torch.Tensor], cfg: EnvConfig, comm_
     return out
 
 
-def add_comm(demos: TensorDictBase, cfg: EnvConfig, comm_size: int = 26, *, null_message: bool = False,
-             seed: int = 0, messages: dict[str, torch.Tensor] | None = None,
+def add_comm(demos: TensorDictBase, cfg: EnvConfig, comm_size: int = PAPER_COMM_SIZE, *,
+             null_message: bool = False, seed: int = 0, messages: dict[str, torch.Tensor] | None = None,
              **kmeans_kwargs) -> TensorDictBase:
     """A copy of a flat demo set with K-means messages (or the given ``messages``) added.
 

@@ -25,6 +25,10 @@ GROUP_N_ACTIONS: dict[str, int] = {"predator": 5, "capture": 6, "perception": 5,
 #: Groups that observe the grid (``pos`` + ``vision``); the others observe only ``pos``.
 SENSING_GROUPS = frozenset({"predator", "perception"})
 
+#: The paper's message count: the K-means messages of the heuristic-comm methods (26 clusters) and the
+#: human-study menu (24 messages + "incorrect" + the null message).
+PAPER_COMM_SIZE = 26
+
 
 @dataclass(frozen=True)
 class EnvConfig:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
+from mixture.envs.presets import PAPER_COMM_SIZE
+
 #: The game's env never truncates (a human round lasts until it is won or lost).
 GAME_MAX_STEPS = 1_000_000
 STAY = 4
@@ -15,7 +17,7 @@ def make_game_env(preset: str, seed: int, comm: bool = False):
     """The env a game plays: ``preset`` with no in-step spread (the game spreads on wall-clock time)."""
     from mixture.envs import make
 
-    kw = {"comm_size": 26, "null_message": True} if comm else {}
+    kw = {"comm_size": PAPER_COMM_SIZE, "null_message": True} if comm else {}
     return make(preset, num_envs=1, seed=int(seed), fire_propagation_period=None,
                 max_steps=GAME_MAX_STEPS, **kw)
 

@@ -41,6 +41,7 @@ import torch
 from tensordict import TensorDict
 
 from mixture.envs.fire_commander import FIRE_REWARD, SOURCE_BONUS
+from mixture.envs.presets import PAPER_COMM_SIZE
 from mixture.errors import InputError
 
 from ._state import (
@@ -312,11 +313,12 @@ def convert_recordings(paths, out: str | os.PathLike | None = None, *, level: st
     lengths = torch.tensor([e.shape[0] for e in episodes])
     data = torch.cat(episodes)
     data.set(EPISODE_KEY, torch.repeat_interleave(torch.arange(len(episodes)), lengths))
-    cfg = resolve(preset, **({"comm_size": 26, "null_message": True} if comm else {}))
+    cfg = resolve(preset, **({"comm_size": PAPER_COMM_SIZE, "null_message": True} if comm else {}))
     meta = {
         "preset": preset, "overrides": {}, "env_config": json.loads(json.dumps(cfg.as_dict())),
         "expert": {"name": "human", "variant": "withcomm" if comm else "nocomm"},
-        "seed": None, "comm_size": 26 if comm else None, "null_message": bool(comm), "comm_heuristic": None,
+        "seed": None, "comm_size": PAPER_COMM_SIZE if comm else None, "null_message": bool(comm),
+        "comm_heuristic": None,
         "human": {
             "source": "mixture play recordings", "transition": "one round of turns (every robot once)",
             "fire_spread": "wall-clock: env.spread() every spread_period_s seconds (see each recording); "

@@ -32,9 +32,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from mixture.envs.presets import PAPER_COMM_SIZE
 from mixture.errors import InputError
 
-N_MESSAGES = 26
+N_MESSAGES = PAPER_COMM_SIZE
 N_QUADRANTS = 4
 N_QUADRANT_OPTIONS = 6
 INCORRECT_MESSAGE = 24
@@ -48,10 +49,6 @@ class MenuOption:
     text: str  # with "{q}" for options that need a quadrant
     shares: str
     kind: str
-
-    @property
-    def needs_quadrant(self) -> bool:
-        return "{q}" in self.text
 
 
 MENU: tuple[MenuOption, ...] = (

@@ -29,7 +29,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
 from mixture.algorithms import get_algorithm
-from mixture.envs.presets import resolve
+from mixture.envs.presets import PAPER_COMM_SIZE, resolve
 from mixture.errors import InputError
 from mixture.modules import (
     GAILReward,
@@ -96,7 +96,7 @@ def env_overrides(cfg: TrainConfig) -> dict:
     (with the null message on the human-study presets, as the original user-study runs)."""
     over = dict(cfg.env_overrides)
     if get_algorithm(cfg.algo).env_messages:
-        over.setdefault("comm_size", 26)
+        over.setdefault("comm_size", PAPER_COMM_SIZE)
         over.setdefault("null_message", resolve(cfg.env).family == "simple_fc")
     return over
 
@@ -121,9 +121,9 @@ def with_demo_env(cfg: TrainConfig) -> TrainConfig:
     if needs_demos and algo.env_messages and not over and "comm_size" not in cfg.env_overrides:
         raise DatasetError(
             f"algorithm {cfg.algo!r} learns the demonstrators' messages, but demo set {cfg.demos} has none "
-            f"(comm_size: dataset None, {cfg.algo} needs 26); use a set with messages (mixture "
-            "convert-recordings --mode withcomm, or mixture demos --comm-size 26) or a method without env "
-            "messages (mixture, nc-ma-gail, bc-dc)")
+            f"(comm_size: dataset None, {cfg.algo} needs {PAPER_COMM_SIZE}); use a set with messages "
+            f"(mixture convert-recordings --mode withcomm, or mixture demos --comm-size {PAPER_COMM_SIZE}) "
+            "or a method without env messages (mixture, nc-ma-gail, bc-dc)")
     merged = {**over, **cfg.env_overrides}
     if merged == cfg.env_overrides:
         return cfg

@@ -13,6 +13,10 @@ clear cell, stand on a burning cell without dousing). Prints one table row per p
 * ``dist_at_seen`` / ``dist_seen+5`` / ``dist_seen+10``: mean action-agent distance to the nearest fire at
   the first sighting and 5 / 10 steps later (do the action agents go where the fire was seen?);
 * ``douse_ok``: P(douse | standing on fire); ``douse_wasted``: share of douse actions on clear cells;
+* ``douse_ok_seen`` / ``douse_ok_unseen``: the same, split by whether some perception agent sees that cell
+  at that step (the action agents observe only their position: whether their own cell burns reaches them
+  only through what perception agents see and pass on);
+* ``douse_clear_seen`` / ``douse_clear_unseen``: P(douse | standing on a clear cell), split the same way;
 * ``burning_end``: burning cells when the episode ends.
 """
 
@@ -44,7 +48,9 @@ def _policy_and_env(args):
 
 
 @torch.no_grad()
-def diagnose(policy, env, base, greedy: bool = False) -> dict:
+def diagnose(policy, env, base, greedy: bool = False, frames: dict | None = None) -> dict:
+    """The metrics of the module docstring; with ``frames`` (a dict), also the rendered frames of the first
+    8 envs, ``frames[e]`` a list of ``[16N, 16N, 3]`` arrays, one per step of env ``e``'s first episode."""
     B, N, T, v = base.num_envs, base.N, base.config.max_steps, base.v
     cells = torch.arange(N * N)
     cy, cx = cells // N, cells % N
@@ -56,6 +62,7 @@ def diagnose(policy, env, base, greedy: bool = False) -> dict:
     dist = torch.full((B, T), nan)  # mean action-agent distance to the nearest fire before step t
     burning_end = torch.zeros(B)
     on_fire = douse_on_fire = douse = douse_clear = 0
+    split = torch.zeros(2, 2, 2)  # [on fire?, seen?, (steps, douses)]
     finished = torch.zeros(B, dtype=torch.bool)
     length = torch.full((B,), T)
     won = torch.zeros(B, dtype=torch.bool)
@@ -63,6 +70,10 @@ def diagnose(policy, env, base, greedy: bool = False) -> dict:
     with set_exploration_type(mode), set_interaction_type(mode):
         td = env.reset()
         for t in range(T):
+            if frames is not None:
+                for e in range(min(8, B)):
+                    if not finished[e]:
+                        frames.setdefault(e, []).append(base.render(e, mode="rgb_array"))
             fire = base.target.view(B, N * N).clone()  # [B, N*N]
             x, y = base.x.clone(), base.y.clone()  # [B, n_agents]
             live = ~finished
@@ -82,6 +93,15 @@ def diagnose(policy, env, base, greedy: bool = False) -> dict:
             cell = y[:, as_:ae] * N + x[:, as_:ae]
             standing = fire.gather(1, cell) & live[:, None]
             dousing = (act == 5) & live[:, None]
+            # does some perception agent see this action agent's cell now?
+            seen = ((x[:, ps:pe, None] - x[:, None, as_:ae]).abs() <= v) & (
+                (y[:, ps:pe, None] - y[:, None, as_:ae]).abs() <= v)
+            seen = seen.any(1) & live[:, None]  # [B, n_a]
+            for f, fire_mask in ((1, standing), (0, ~standing & live[:, None])):
+                for k, seen_mask in ((1, seen), (0, ~seen)):
+                    m = fire_mask & seen_mask
+                    split[f, k, 0] += m.sum()
+                    split[f, k, 1] += (m & dousing).sum()
             on_fire += int(standing.sum())
             douse_on_fire += int((standing & dousing).sum())
             douse += int(dousing.sum())
@@ -112,8 +132,37 @@ def diagnose(policy, env, base, greedy: bool = False) -> dict:
         "t_seen_to_douse": (t_douse[both] - t_seen[both]).mean().item(),
         "dist_at_seen": later(0), "dist_seen+5": later(5), "dist_seen+10": later(10),
         "douse_ok": douse_on_fire / max(on_fire, 1), "douse_wasted": douse_clear / max(douse, 1),
-        "burning_end": burning_end.mean().item(),
+        "douse_ok_seen": (split[1, 1, 1] / split[1, 1, 0].clamp_min(1)).item(),
+        "douse_ok_unseen": (split[1, 0, 1] / split[1, 0, 0].clamp_min(1)).item(),
+        "douse_clear_seen": (split[0, 1, 1] / split[0, 1, 0].clamp_min(1)).item(),
+        "douse_clear_unseen": (split[0, 0, 1] / split[0, 0, 0].clamp_min(1)).item(),
+        "on_fire_seen_share": (split[1, 1, 0] / (split[1, :, 0].sum()).clamp_min(1)).item(),
+        "burning_end": burning_end.mean().item(), "won": won.tolist()[:8],
     }
+
+
+def save_strip(frames: dict, won: list, path: str, every: int = 3, columns: int = 10) -> int:
+    """Tile every ``every``-th frame of the first lost episode (else of env 0) into a PNG; returns the env."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    env = next((e for e in sorted(frames) if not won[e]), 0)
+    shots = frames[env][::every]
+    rows = (len(shots) + columns - 1) // columns
+    fig, axes = plt.subplots(rows, columns, figsize=(columns * 1.3, rows * 1.45), squeeze=False)
+    for i, ax in enumerate(axes.flat):
+        ax.axis("off")
+        if i < len(shots):
+            ax.imshow(shots[i], interpolation="nearest")
+            ax.set_title(f"t={i * every}", fontsize=7)
+    fig.suptitle(f"env {env} ({'won' if won[env] else 'lost'}): red fire, blue perception, brown action",
+                 fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return env
 
 
 def main() -> None:
@@ -125,6 +174,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--greedy", action="store_true", help="argmax actions for the policy")
+    p.add_argument("--strip", default=None, help="also write a PNG strip of the first lost episode")
     args = p.parse_args()
     torch.set_num_threads(1)
     if args.expert and not args.env:
@@ -133,9 +183,13 @@ def main() -> None:
         p.error("pass --run RUN_DIR or --expert --env PRESET")
     torch.manual_seed(args.seed)
     policy, env, base, name = _policy_and_env(args)
-    out = diagnose(policy, env, base, greedy=args.greedy)
+    frames = {} if args.strip else None
+    out = diagnose(policy, env, base, greedy=args.greedy, frames=frames)
+    if args.strip:
+        out["strip_env"] = save_strip(frames, out["won"], args.strip)
+        print(f"# strip: {args.strip}")
     out["policy"] = name
-    keys = [k for k in out if k != "policy"]
+    keys = [k for k in out if k not in ("policy", "won", "strip_env")]
     print(" ".join(f"{k}={out[k]:.3g}" for k in keys), f"| {name}")
     print("# reproduce: python benchmarks/fc_diagnostics.py " + " ".join(sys.argv[1:]))
     print(json.dumps(out))

@@ -21,6 +21,7 @@ OVERRIDE_FLAGS: tuple[tuple[str, type, str], ...] = (
     ("num_envs", int, "parallel envs of the collector (default 64)"),
     ("frames_per_batch", int, "frames per iteration (default 4096)"),
     ("segments_per_minibatch", int, "8-step segments per minibatch (8 easy, 32 otherwise)"),
+    ("segment_len", int, "T-BPTT segment length in steps (8, the paper's)"),
     ("ppo_epochs", int, "PPO epochs over each iteration's segments (3)"),
     ("entropy_coef", float, "entropy bonus coefficient (0: none, as the paper)"),
     ("lmbda", float, "GAE lambda (0.5)"),

@@ -178,6 +178,8 @@ def _override_value(name):
         return 2 * 4096
     if name == "num_envs":
         return 32
+    if name == "segment_len":  # must divide frames_per_batch / num_envs = 64
+        return 16
     if isinstance(default, float):
         return default * 0.5 + 1e-4
     return (default or 2) + 2

@@ -12,7 +12,7 @@ import re
 import pytest
 import torch
 from batches import make_batch, make_spec
-from loss_helpers import constant_critic, constant_heads, log_softmax
+from loss_helpers import constant_critic, constant_heads, log_softmax, ppo_by_hand
 from tensordict import TensorDict
 
 from mixture.errors import InputError
@@ -120,29 +120,12 @@ def test_masked_diagnostics_by_hand(fc_spec):
     assert out["loss_entropy"].item() == pytest.approx(expected, rel=1e-5)
 
 
-def _objective_by_hand(td, spec, eps):
-    total = 0.0
-    for g, n in spec.teams.items():
-        logp = log_softmax(BIAS[g])
-        for i in range(n):
-            a = td[g, "action"][..., i].flatten().tolist()
-            old = td[g, "action_log_prob"][..., i].flatten().tolist()
-            adv = td[g, "advantage"][..., i, 0].flatten().tolist()
-            m = sum(adv) / len(adv)
-            std = math.sqrt(sum((x - m) ** 2 for x in adv) / (len(adv) - 1))
-            adv = [(x - m) / (std + eps) for x in adv]
-            surr = [min(math.exp(logp[x] - o) * A, min(max(math.exp(logp[x] - o), 0.8), 1.2) * A)
-                    for x, o, A in zip(a, old, adv)]
-            total -= sum(surr) / len(surr)
-    return total
-
-
 def test_advantage_eps_is_honoured_and_both_advantage_layouts_work(fc_spec):
     policy, critic = make_policy(fc_spec, H, "none"), make_critic(fc_spec, H)
     constant_heads(policy, BIAS)
     td = make_batch(fc_spec, (2, 3), H)
     out = PPOLoss(policy, critic, advantage_eps=1.0)(td)
-    assert out["loss_objective"].item() == pytest.approx(_objective_by_hand(td, fc_spec, 1.0), rel=1e-5)
+    assert out["loss_objective"].item() == pytest.approx(ppo_by_hand(td, fc_spec, BIAS, eps=1.0)[0], rel=1e-5)
     spec = make_spec("pp-5x5", n_predator=1)  # one agent: [B, T, 1] is both layouts' shape
     policy, critic = make_policy(spec, H, "none"), make_critic(spec, H)
     td = make_batch(spec, (2, 3), H)
@@ -410,19 +393,6 @@ def test_standardize_with_one_or_two_samples_and_several_agents():
     s = torch.tensor([math.sqrt(2.0), math.sqrt(8.0)])
     expected = (x2 - x2.mean(1, keepdim=True)) / (s + 1e-8)
     torch.testing.assert_close(agent_standardize(x2, None, 2), expected)
-
-
-def test_root_done_fallback_with_two_leading_batch_dims():
-    spec = make_spec("pp-5x5", n_predator=1)
-    policy, critic = make_policy(spec, H, "none"), make_critic(spec, H)
-    constant_critic(critic, {"predator": 0.5})
-    td = make_batch(spec, (2, 1, 3), H)  # [A, E, T]
-    td["next", "predator", "reward"] = torch.tensor([1.0, 0.0, 2.0]).expand(2, 1, 3).reshape(2, 1, 3, 1, 1)
-    del td["next", "predator", "done"], td["next", "predator", "terminated"]
-    td["next", "done"] = torch.tensor([False, True, False]).expand(2, 1, 3).reshape(2, 1, 3, 1).clone()
-    PPOLoss(policy, critic, gamma=0.9, lmbda=0.5).compute_advantage(td)
-    expected = torch.tensor([[0.725, -0.5, 1.95]] * 2)
-    torch.testing.assert_close(td["predator", "advantage"].reshape(2, 3), expected)
 
 
 def test_one_valid_transition_of_one_agent_is_the_whole_mean():

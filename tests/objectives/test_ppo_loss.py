@@ -7,35 +7,13 @@ import math
 import pytest
 import torch
 from batches import make_batch, make_spec
-from loss_helpers import constant_critic, constant_heads, log_softmax
+from loss_helpers import constant_critic, constant_heads, log_softmax, ppo_by_hand
 
 from mixture.modules import make_critic, make_policy
 from mixture.objectives import PPOLoss
 
 H = 8
 BIAS = {"perception": [0.0, 1.0, -1.0, 0.5, 2.0], "action": [1.0, 0.0, 0.0, -2.0, 0.3, 0.1]}
-
-
-def _by_hand(td, spec, values, clip=0.2):
-    """Plain-Python PPO: sum over agents of the per-agent means."""
-    objective = critic = 0.0
-    for g, n in spec.teams.items():
-        logp = log_softmax(BIAS[g])
-        for i in range(n):
-            a = td[g, "action"][..., i].flatten().tolist()
-            old = td[g, "action_log_prob"][..., i].flatten().tolist()
-            adv = td[g, "advantage"][..., i, 0].flatten().tolist()
-            tgt = td[g, "value_target"][..., i, 0].flatten().tolist()
-            m = sum(adv) / len(adv)
-            std = math.sqrt(sum((x - m) ** 2 for x in adv) / (len(adv) - 1))
-            adv = [(x - m) / (std + 1e-8) for x in adv]
-            surr = []
-            for ak, ok, A in zip(a, old, adv):
-                r = math.exp(logp[ak] - ok)
-                surr.append(min(r * A, min(max(r, 1 - clip), 1 + clip) * A))
-            objective -= sum(surr) / len(surr)
-            critic += sum((values[g] - t) ** 2 for t in tgt) / len(tgt)
-    return objective, critic
 
 
 def test_ppo_loss_by_hand(fc_spec):
@@ -45,7 +23,7 @@ def test_ppo_loss_by_hand(fc_spec):
     constant_critic(critic, values)
     td = make_batch(fc_spec, (2, 3), H)
     out = PPOLoss(policy, critic)(td)
-    objective, critic_loss = _by_hand(td, fc_spec, values)
+    objective, critic_loss = ppo_by_hand(td, fc_spec, BIAS, values)
     assert out["loss_objective"].item() == pytest.approx(objective, rel=1e-5, abs=1e-6)
     assert out["loss_critic"].item() == pytest.approx(critic_loss, rel=1e-5)
     assert "loss_entropy" not in out.keys()

@@ -102,19 +102,21 @@ def test_gae_critic_of_the_next_state_reads_the_next_actions():
     assert (wrong["predator"] - expected["predator"]).abs().max() > 1e-3
 
 
-def test_root_done_is_used_when_groups_carry_none():
+@pytest.mark.parametrize("lead", [(1,), (2, 1)])  # [E, T] and [A, E, T] batches
+def test_root_done_is_used_when_groups_carry_none(lead):
     """Envs that only write the root ``("next", "done")`` (TorchRL's single-group layout) still cut GAE."""
     spec = make_spec("pp-5x5", n_predator=1)
     policy, critic = make_policy(spec, H, "none"), make_critic(spec, H)
     constant_critic(critic, {"predator": 0.5})
-    td = make_batch(spec, (1, 3), H)
-    td["next", "predator", "reward"] = torch.tensor([1.0, 0.0, 2.0]).reshape(1, 3, 1, 1)
+    td = make_batch(spec, (*lead, 3), H)
+    td["next", "predator", "reward"] = torch.tensor([1.0, 0.0, 2.0]).expand(*lead, 3).reshape(*lead, 3, 1, 1)
     del td["next", "predator", "done"], td["next", "predator", "terminated"]
-    td["next", "done"] = torch.tensor([False, True, False]).reshape(1, 3, 1)
-    td["next", "terminated"] = torch.zeros(1, 3, 1, dtype=torch.bool)
+    td["next", "done"] = torch.tensor([False, True, False]).expand(*lead, 3).reshape(*lead, 3, 1).clone()
+    td["next", "terminated"] = torch.zeros(*lead, 3, 1, dtype=torch.bool)
     PPOLoss(policy, critic, gamma=0.9, lmbda=0.5).compute_advantage(td)
     # same numbers as test_ppo_loss.test_gae_by_hand: A = .725, -.5, 1.95
-    torch.testing.assert_close(td["predator", "advantage"].flatten(), torch.tensor([0.725, -0.5, 1.95]))
+    expected = torch.tensor([0.725, -0.5, 1.95]).expand(*lead, 3)
+    torch.testing.assert_close(td["predator", "advantage"][..., 0, 0], expected)
 
 
 def test_truncation_bootstraps_with_this_episodes_actions_not_the_next_ones():

@@ -90,7 +90,7 @@ class TrainConfig:
     # auxiliary terms
     bc: str | None = None
     bc_coef: float | None = None
-    bc_pretrain_epochs: int = 50
+    bc_pretrain_epochs: int | None = None  # BC epochs before PPO: 50 with bc="offline", else 0
     mim_coef: float | None = None  # 0.1 easy, 0.01 otherwise
     # data
     demos: str | None = None
@@ -160,6 +160,8 @@ def fill_defaults(cfg: TrainConfig) -> TrainConfig:
         c.discriminator = algo.discriminator
     if c.bc is None:
         c.bc = ("none" if easy else "online") if algo.bc == "auto" else algo.bc
+    if c.bc_pretrain_epochs is None:
+        c.bc_pretrain_epochs = 50 if c.bc == "offline" and algo.ppo else 0  # bc-dc: BC epochs only
     if c.mim_coef is None:
         c.mim_coef = (0.1 if easy else 0.01) if algo.mim else 0.0
     table_algo = algo.name if algo.name in ("marl", "nc-ma-gail", "ma-gail", "mixture") else "mixture"
@@ -187,6 +189,12 @@ def validate(c: TrainConfig) -> None:
         v = getattr(c, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise InputError(f"{name} must be a positive integer; got {v!r}")
+    if isinstance(c.bc_pretrain_epochs, bool) or not isinstance(c.bc_pretrain_epochs, int) or (
+            c.bc_pretrain_epochs < 0):
+        raise InputError(f"bc_pretrain_epochs must be a non-negative integer; got {c.bc_pretrain_epochs!r}")
+    if c.bc_pretrain_epochs and (c.bc == "none" or not get_algorithm(c.algo).ppo):
+        raise InputError(f"bc_pretrain_epochs > 0 pretrains the policy by BC before PPO: it needs bc online "
+                         f"or offline and a PPO method; got bc {c.bc!r}, algorithm {c.algo!r}")
     if c.frames is not None and (not isinstance(c.frames, int) or c.frames < 1):
         raise InputError(f"frames must be a positive integer; got {c.frames!r}")
     if c.frames_per_batch % c.num_envs:

@@ -458,7 +458,7 @@ class Trainer:
             self.train_time += time.perf_counter() - t0
             self.timings["policy"] += time.perf_counter() - t0
             return row
-        if self.iteration == 0 and self.cfg.bc == "offline":
+        if self.iteration == 0 and self.cfg.bc_pretrain_epochs:  # offline BC; with bc online too, if asked
             for _ in range(self.cfg.bc_pretrain_epochs):
                 row.update(self._bc_epoch())
         data = self.collector.rollout()

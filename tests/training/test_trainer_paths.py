@@ -42,8 +42,11 @@ def test_ratio_is_one_before_the_first_update(env, algo, tmp_path):
     assert abs(out["kl_approx"].item()) < 1e-6
 
 
-def test_offline_bc_pretrains_once_and_lowers_the_demo_nll(tmp_path, monkeypatch):
-    cfg = make_config("pp-5x5", "mixture", seed=0, **(TINY | {"iterations": 2}), bc="offline",
+@pytest.mark.parametrize("bc", ["offline", "online"])
+def test_bc_pretraining_runs_once_and_lowers_the_demo_nll(tmp_path, monkeypatch, bc):
+    """``--bc offline`` pretrains and then runs PPO alone; ``--bc online --bc-pretrain-epochs N``
+    pretrains and keeps the online BC term."""
+    cfg = make_config("pp-5x5", "mixture", seed=0, **(TINY | {"iterations": 2}), bc=bc,
                       bc_pretrain_epochs=3)
     tr = Trainer(cfg, tmp_path / "run")
     calls = []
@@ -57,9 +60,20 @@ def test_offline_bc_pretrains_once_and_lowers_the_demo_nll(tmp_path, monkeypatch
     with torch.no_grad():
         after_pretraining = nll(demo_segs)["loss_bc"].item()
     tr.iteration += 1
-    tr.train_iteration()
+    row = tr.train_iteration()
     assert calls == [0, 0, 0]  # three epochs before the first PPO iteration, none afterwards
     assert after_pretraining < before - 0.1
+    assert ("loss_bc" in row) == (bc == "online")  # the PPO iteration's own BC term
+
+
+def test_bc_pretraining_defaults_and_refusals():
+    assert make_config("pp-5x5", "mixture", bc="offline").bc_pretrain_epochs == 50
+    assert make_config("pp-5x5", "mixture", bc="online").bc_pretrain_epochs == 0
+    assert make_config("pp-5x5", "bc-dc").bc_pretrain_epochs == 0  # BC epochs are its whole training
+    with pytest.raises(ValueError, match="bc_pretrain_epochs > 0 pretrains the policy by BC before PPO"):
+        make_config("pp-5x5", "mixture", bc="none", bc_pretrain_epochs=5)
+    with pytest.raises(ValueError, match="bc_pretrain_epochs must be a non-negative integer"):
+        make_config("pp-5x5", "mixture", bc_pretrain_epochs=-1)
 
 
 def test_a_trained_discriminator_rewards_expert_transitions_above_the_policys(tmp_path):

@@ -9,13 +9,22 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from mixture.envs import make
+from mixture.envs import EnvConfig, make, make_from_config
 from mixture.envs.episodes import first_episodes
+from mixture.errors import InputError
 
 
-def make_policy_env(preset: str, num_envs: int, seed: int, primers=(), **overrides) -> TransformedEnv:
-    """The batched env of ``preset`` with ``InitTracker`` and the policy's primers appended."""
-    env = make(preset, num_envs=num_envs, seed=seed, **overrides)
+def make_policy_env(preset: str | EnvConfig, num_envs: int, seed: int, primers=(),
+                    **overrides) -> TransformedEnv:
+    """The batched env of ``preset`` (a name with ``overrides``, or a resolved :class:`EnvConfig`) with
+    ``InitTracker`` and the policy's primers appended."""
+    if isinstance(preset, EnvConfig):
+        if overrides:
+            raise InputError(f"make_policy_env: an EnvConfig is already resolved; got overrides "
+                             f"{sorted(overrides)}")
+        env = make_from_config(preset, num_envs=num_envs, seed=seed)
+    else:
+        env = make(preset, num_envs=num_envs, seed=seed, **overrides)
     return TransformedEnv(env, Compose(InitTracker(), *primers))
 
 

@@ -185,23 +185,41 @@ class Trainer:
         self.log = log
         self.progress = progress
         torch.set_num_threads(cfg.threads)
-        torch.manual_seed(cfg.seed)
-        self.algo = algo = get_algorithm(cfg.algo)
+        torch.manual_seed(cfg.seed)  # the modules' initialisation below draws from it, in this order
+        self.algo = get_algorithm(cfg.algo)
         self.overrides = env_overrides(cfg)
-        self.env_cfg = env_cfg = resolve(cfg.env, **self.overrides)
-        needs_demos = algo.reward == "gail" or cfg.bc != "none"
-        self.demos = None
-        if needs_demos:
-            self.demos = demos if demos is not None else obtain_demos(cfg, self.overrides, progress, log)
-            from mixture.data.demos import check_compatible, check_layout, demo_metadata
-            meta = demo_metadata(self.demos)
-            if meta is not None:
-                check_compatible(meta, self.demos, env_cfg)
-            check_layout(self.demos, env_cfg)  # also without metadata (a hand-built set or a clone)
+        self.env_cfg = resolve(cfg.env, **self.overrides)  # resolved once; every env below is built from it
+        self.demos = self._load_demos(demos)
+        self._build_losses()
+        self._build_data()
+        self._build_envs()
+        self.iteration = 0
+        self.frames = 0
+        self.train_time = 0.0
+        self.best = math.inf
+        self.last_eval: dict = {}
+        self.timings = {"collect": 0.0, "discriminator": 0.0, "policy": 0.0, "evaluate": 0.0}
+        self.metrics = MetricsLog(self.out / "metrics.csv", backend=cfg.logger, config=cfg,
+                                  exp_name=f"{cfg.algo}_{cfg.env}_s{cfg.seed}")
 
-        # Modules and losses.
-        # The trainer feeds env / dataset tensors it has validated once, so the modules skip their per-call
-        # input scans (the non-finite loss check still stops a run that goes wrong).
+    def _load_demos(self, demos: TensorDictBase | None) -> TensorDictBase | None:
+        """The demonstrations (given, ``cfg.demos`` or the cached expert set), checked against the env."""
+        cfg = self.cfg
+        if not (self.algo.reward == "gail" or cfg.bc != "none"):
+            return None
+        demos = demos if demos is not None else obtain_demos(cfg, self.overrides, self.progress, self.log)
+        from mixture.data.demos import check_compatible, check_layout, demo_metadata
+        meta = demo_metadata(demos)
+        if meta is not None:
+            check_compatible(meta, demos, self.env_cfg)
+        check_layout(demos, self.env_cfg)  # also without metadata (a hand-built set or a clone)
+        return demos
+
+    def _build_losses(self) -> None:
+        """Modules, losses, reward, normaliser and both optimisers. The trainer feeds env / dataset tensors it
+        has validated once, so the modules skip their per-call input scans (the non-finite checks still
+        stop a run that goes wrong)."""
+        cfg, algo, env_cfg = self.cfg, self.algo, self.env_cfg
         self.policy = make_policy(env_cfg, cfg.width, cfg.comm, validate=False)
         self.critic = make_critic(env_cfg, cfg.width, validate=False)
         self.disc = None
@@ -225,7 +243,9 @@ class Trainer:
         self.optim, self.disc_optim = self.loss.make_optimizers(cfg.lr, cfg.discriminator_lr,
                                                                 weight_decay=cfg.weight_decay)
 
-        # Data.
+    def _build_data(self) -> None:
+        """The trainer's generator, the demo transitions / segments and their persistent samplers."""
+        cfg = self.cfg
         self.gen = torch.Generator().manual_seed(cfg.seed)
         if self.demos is not None:
             from mixture.data.segments import split_segments
@@ -234,26 +254,20 @@ class Trainer:
             self.disc_sampler = IndexSampler(self.demos.shape[0], self.gen)
             self.bc_sampler = IndexSampler(self.demo_segments.shape[0], self.gen)
 
-        # Environments.
+    def _build_envs(self) -> None:
+        """The collector over ``num_envs`` envs (PPO methods) and the evaluation env, from ``env_cfg``."""
+        cfg = self.cfg
         self.collector = None
-        if algo.ppo:
+        if self.algo.ppo:
             primer = self.policy.make_tensordict_primer()
-            self.env = make_policy_env(cfg.env, cfg.num_envs, cfg.seed, [primer], **self.overrides)
-            self.collector = Collector(self.env, self.policy,
-                                       frames_per_batch=cfg.frames_per_batch,
+            self.env = make_policy_env(self.env_cfg, cfg.num_envs, cfg.seed, [primer])
+            self.collector = Collector(self.env, self.policy, frames_per_batch=cfg.frames_per_batch,
                                        total_frames=-1, auto_register_policy_transforms=False)
-        self.eval_env = make_policy_env(cfg.env, cfg.eval_episodes, cfg.seed + EVAL_SEED_OFFSET,
-                                        [self.policy.make_tensordict_primer()], **self.overrides)
+        self.eval_env = self._eval_env(cfg.eval_episodes)
 
-        # Bookkeeping.
-        self.iteration = 0
-        self.frames = 0
-        self.train_time = 0.0
-        self.best = math.inf
-        self.last_eval: dict = {}
-        self.timings = {"collect": 0.0, "discriminator": 0.0, "policy": 0.0, "evaluate": 0.0}
-        self.metrics = MetricsLog(self.out / "metrics.csv", backend=cfg.logger, config=cfg,
-                                  exp_name=f"{cfg.algo}_{cfg.env}_s{cfg.seed}")
+    def _eval_env(self, episodes: int):
+        return make_policy_env(self.env_cfg, episodes, self.cfg.seed + EVAL_SEED_OFFSET,
+                               [self.policy.make_tensordict_primer()])
 
     # ------------------------------------------------------------------ helpers
     def _disc_keys(self) -> list:
@@ -376,8 +390,7 @@ class Trainer:
         t0 = time.perf_counter()
         env = self.eval_env
         if episodes is not None and episodes != self.cfg.eval_episodes:
-            env = make_policy_env(self.cfg.env, episodes, self.cfg.seed + EVAL_SEED_OFFSET,
-                                  [self.policy.make_tensordict_primer()], **self.overrides)
+            env = self._eval_env(episodes)
         env.base_env.set_seed(self.cfg.seed + EVAL_SEED_OFFSET + 7919 * self.iteration)
         rng = torch.get_rng_state()  # evaluation must not change the training stream
         torch.manual_seed(self.cfg.seed + 31 * self.iteration)

@@ -167,12 +167,9 @@ class MixTURELoss(LossModule):
 
     @property
     def in_keys(self) -> list:
-        """Every key ``forward`` may read: the PPO term's, the discriminator's and the expert sub-td."""
-        keys = list(self.ppo.in_keys)
-        if self.disc is not None:
-            keys += list(self.disc.discriminator.in_keys)
-        keys.append(self.tensor_keys.expert)
-        return list(dict.fromkeys(keys))
+        """Every key ``forward`` may read: the PPO term's (which include the observations and the configured
+        actions / messages the discriminator reads) and the expert sub-td."""
+        return [*self.ppo.in_keys, self.tensor_keys.expert]
 
     @property
     def out_keys(self) -> list[str]:

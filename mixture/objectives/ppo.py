@@ -167,9 +167,7 @@ class PPOLoss(LossModule):
                 leaves.append(k.message)
             if self.critic_coeff > 0:
                 leaves.append(k.value_target)
-            keys += [(g, leaf) for leaf in leaves]
-        if self.critic_coeff > 0:
-            keys += list(self.critic.in_keys)
+            keys += [(g, leaf) for leaf in leaves]  # the critic reads these actions / messages too
         keys.append(k.mask)
         return list(dict.fromkeys(keys))
 

@@ -59,6 +59,8 @@ def test_set_keys_reaches_every_term():
                   value_target="vt", mask="valid", expert="demo")
     assert loss.ppo.tensor_keys.action == loss.bc.tensor_keys.action == "act"
     assert loss.mim.tensor_keys.mask == loss.disc.tensor_keys.mask == "valid"
+    assert {("predator", "act"), ("predator", "msg"), "valid", "demo"} <= set(loss.in_keys)
+    assert ("predator", "action") not in loss.in_keys
     torch.manual_seed(1)
     got = loss(other)
     for key in expected.keys():

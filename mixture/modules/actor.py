@@ -30,6 +30,7 @@ from torchrl.modules import recurrent_mode
 
 from mixture.errors import InputError
 from mixture.modules.fused_gru import gru_sequence
+from mixture.modules.noise import in_vmap
 from mixture.modules.spec import AgentGroups, check_tensor, ensure_group
 
 FUSED_MAX_ROWS = 512  # sequences (segments x agents) up to which the fused GRU is used
@@ -45,6 +46,9 @@ class _GroupRecurrentEncoder(nn.Module):
 
     def step(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         g = self.gru
+        if in_vmap():  # a group of seeds: gru_cell has no batching rule, the fused GRU does (one step)
+            return gru_sequence(x.unsqueeze(-2), h, None, g.weight_ih_l0, g.weight_hh_l0, g.bias_ih_l0,
+                                g.bias_hh_l0).squeeze(-2)
         return torch._VF.gru_cell(x, h, g.weight_ih_l0, g.weight_hh_l0, g.bias_ih_l0, g.bias_hh_l0)
 
     def sequence(self, obs: torch.Tensor, h0: torch.Tensor, keep: torch.Tensor | None) -> torch.Tensor:
@@ -55,7 +59,7 @@ class _GroupRecurrentEncoder(nn.Module):
         hand-written backward (``mixture.modules.fused_gru``; fewer ops, no host sync, resets inside a
         segment at no extra cost); larger batches are memory-bound and ``nn.GRU`` is faster there
         (measured on the 2-core box), so they take ``sequence_reference``. Both agree to float rounding."""
-        if obs.shape[0] > FUSED_MAX_ROWS:
+        if obs.shape[0] > FUSED_MAX_ROWS and not in_vmap():  # (nn.GRU has no batching rule)
             return self.sequence_reference(obs, h0, keep)
         g = self.gru
         x = torch.relu(self.encoder(obs))

@@ -23,7 +23,7 @@ from torch import nn
 
 from mixture.errors import InputError
 from mixture.modules.shuffle import ClassGather
-from mixture.modules.spec import AgentGroups
+from mixture.modules.spec import AgentGroups, in_vmap
 
 
 class _CommBase(TensorDictModuleBase):
@@ -72,7 +72,7 @@ class AttentionComm(_CommBase):
         heads = mha.num_heads
         qkv = nn.functional.linear(h, mha.in_proj_weight, mha.in_proj_bias)  # [R, N, 3H]
         q, k, v = qkv.view(R, N, 3, heads, H // heads).permute(2, 0, 3, 1, 4).unbind(0)  # [R, h, N, d]
-        o = nn.functional.scaled_dot_product_attention(q, k, v)  # [R, h, N, d]
+        o = attention(q, k, v)  # [R, h, N, d]
         att = mha.out_proj(o.transpose(1, 2).reshape(R, N, H))
         return self.norm(h + torch.relu(att))
 
@@ -89,6 +89,15 @@ class AttentionComm(_CommBase):
         for g, part in zip(self.spec.groups, e.split(list(self.spec.teams.values()), dim=-2)):
             td.set((g, "comm_embedding"), part)
         return td
+
+
+def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """``softmax(q kᵀ / √d) v`` over ``[..., N, d]``: ``scaled_dot_product_attention``, or written out
+    inside ``torch.vmap`` (a group of seeds), where SDPA has no batching rule and would loop per seed."""
+    if in_vmap(q):
+        w = torch.softmax(q @ (k.transpose(-1, -2) * q.shape[-1] ** -0.5), -1)
+        return w @ v
+    return nn.functional.scaled_dot_product_attention(q, k, v)
 
 
 class ConcatComm(_CommBase):

@@ -18,6 +18,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from mixture.modules.noise import uniform_like
 from mixture.modules.spec import AgentGroups, check_index
 
 
@@ -57,7 +58,7 @@ class GroupHeads(TensorDictModuleBase):
 
 
 def _gumbel_argmax(logits: torch.Tensor) -> torch.Tensor:
-    u = torch.rand_like(logits).clamp_(1e-20, 1.0)
+    u = uniform_like(logits).clamp(1e-20, 1.0)
     return (logits - torch.log(-torch.log(u))).argmax(-1)
 
 

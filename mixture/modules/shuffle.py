@@ -17,6 +17,8 @@ from collections.abc import Iterator, Mapping
 import torch
 from torch import nn
 
+from mixture.modules.noise import uniform
+
 
 class ClassGather(nn.Module):
     """Gather per-agent features of every class for each receiver agent of group ``receiver``.
@@ -75,7 +77,7 @@ class ClassGather(nn.Module):
             base = getattr(self, f"_base_{g}")
             n_r, k = base.shape
             if self.shuffle and k > 1:
-                keys = torch.rand(1 if self.shared else n_r, k, device=base.device).expand(n_r, k)
+                keys = uniform(1 if self.shared else n_r, k, device=base.device).expand(n_r, k)
                 base = base.gather(1, keys.argsort(dim=1))
             out[g] = base
         return out

@@ -29,6 +29,7 @@ from torch.nn import functional as F
 from torchrl.objectives import LossModule
 
 from mixture.modules.discriminator import Discriminator
+from mixture.modules.noise import uniform
 from mixture.modules.spec import MissingKeyError
 from mixture.objectives._utils import make_adam, read_mask
 
@@ -114,7 +115,7 @@ class DiscriminatorLoss(LossModule):
             a = f_exp[k].reshape(-1, *f_exp[k].shape[-2:]).detach()
             b = f_pol[k].reshape(-1, *f_pol[k].shape[-2:]).detach()
             m = min(a.shape[0], b.shape[0])
-            eps = torch.rand(m, 1, 1, dtype=a.dtype, device=a.device)
+            eps = uniform(m, 1, 1, dtype=a.dtype, device=a.device)
             mixed[k] = (eps * a[:m] + (1 - eps) * b[:m]).requires_grad_(True)
         d = self.discriminator
         if d.kind == "centralized":  # one logit per sample (logits() broadcasts it to every agent)

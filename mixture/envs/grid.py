@@ -284,6 +284,19 @@ class GridEnv(EnvBase):
         base = torch.as_tensor(int(seed), dtype=torch.long)
         self.rng.seed(base + torch.arange(self.num_envs, dtype=torch.long))
 
+    def set_block_seeds(self, seeds) -> None:
+        """Seed the envs in ``len(seeds)`` equal blocks: env ``i`` of block ``k`` uses the stream
+        ``seeds[k] + i``, so block ``k`` runs exactly the episodes of a ``num_envs / len(seeds)``-env env
+        seeded ``seeds[k]`` (a group of seeds trained together, mixture.training.ensemble). Takes effect at
+        the next reset, like ``set_seed``."""
+        seeds = [int(s) for s in seeds]
+        if not seeds or self.num_envs % len(seeds):
+            raise InputError(f"set_block_seeds: num_envs={self.num_envs} is not divisible into "
+                             f"{len(seeds)} blocks")
+        block = self.num_envs // len(seeds)
+        base = torch.as_tensor(seeds, dtype=torch.long).repeat_interleave(block)
+        self.rng.seed(base + torch.arange(block, dtype=torch.long).repeat(len(seeds)))
+
     # ------------------------------------------------------------------ helpers
     def cells(self) -> torch.Tensor:
         """Flat cell index ``y*N + x`` of every agent, ``[B, A]``."""

@@ -46,8 +46,24 @@ from torchrl.objectives.value.functional import generalized_advantage_estimate
 
 from mixture.errors import InputError
 from mixture.modules.critic import CentralCritic
+from mixture.modules.noise import in_vmap
 from mixture.modules.policy import MixturePolicy
 from mixture.objectives._utils import agent_mean, agent_standardize, read_mask, require
+
+
+def _gae_out_of_place(gamma: float, lmbda: float, state_value: torch.Tensor, next_state_value: torch.Tensor,
+                      reward: torch.Tensor, done: torch.Tensor, terminated: torch.Tensor):
+    """``torchrl``'s ``generalized_advantage_estimate`` (time dim -2), the same arithmetic in the same order,
+    without its in-place writes into a fresh buffer, which ``torch.vmap`` (a group of seeds) refuses."""
+    not_done, not_terminated = (~done).int(), (~terminated).int()
+    delta = reward + (gamma * not_terminated * next_state_value) - state_value
+    discount = lmbda * gamma * not_done
+    steps, prev = [], 0
+    for t in reversed(range(delta.shape[-2])):
+        prev = delta[..., t, :] + prev * discount[..., t, :]
+        steps.append(prev)
+    advantage = torch.stack(steps[::-1], dim=-2)
+    return advantage, advantage + state_value
 
 
 def deprecated_coeff(new: str, value: float | None, old: str, kwargs: dict, default: float) -> float:
@@ -208,7 +224,8 @@ class PPOLoss(LossModule):
             done = self._flag(td, g, keys.done, value.shape)
             terminated = self._flag(td, g, keys.terminated, value.shape)
             t = lambda x: x.movedim(-3, -2)  # noqa: E731  [*E, T, n, 1] -> [*E, n, T, 1]
-            adv, target = generalized_advantage_estimate(
+            gae = _gae_out_of_place if in_vmap() else generalized_advantage_estimate
+            adv, target = gae(
                 self.gamma,
                 self.lmbda,
                 t(value),

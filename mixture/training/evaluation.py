@@ -35,10 +35,16 @@ def evaluate(policy: TensorDictModuleBase, env: TransformedEnv, *, greedy: bool 
     Returns ``{"episode_len_mean", "episode_len_std", "success_rate", "episodes"}`` where a failed
     episode's length is the time limit (the env truncates it there).
     """
-    B = env.base_env.num_envs
     mode = ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
     with set_exploration_type(mode):
         length, won = first_episodes(env, policy)
+    return episode_stats(length, won)
+
+
+def episode_stats(length: torch.Tensor, won: torch.Tensor) -> dict:
+    """``{"episode_len_mean", "episode_len_std", "success_rate", "episodes"}`` of first-episode lengths
+    ``[B]`` and wins ``[B]`` (:func:`mixture.envs.episodes.first_episodes`)."""
+    B = length.shape[0]
     length = length.float()
     return {"episode_len_mean": length.mean().item(),
             "episode_len_std": length.std(unbiased=False).item() if B > 1 else 0.0,

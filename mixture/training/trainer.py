@@ -26,9 +26,12 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from mixture.algorithms import get_algorithm
+from mixture.envs.episodes import first_episodes
 from mixture.envs.presets import PAPER_COMM_SIZE, resolve
 from mixture.errors import InputError
 from mixture.modules import (
@@ -40,10 +43,18 @@ from mixture.modules import (
     make_policy,
 )
 from mixture.objectives import BCLoss, DiscriminatorLoss, MixTURELoss
+from mixture.objectives._utils import make_adam
 from mixture.training.checkpoint import atomic_save, atomic_write_text, load_checkpoint
 from mixture.training.config import TrainConfig, fill_defaults
-from mixture.training.evaluation import evaluate, make_policy_env
+from mixture.training.ensemble import (
+    SeedEnsemble,
+    parameter_names,
+    slice_optimizer_state,
+    stack_optimizer_states,
+)
+from mixture.training.evaluation import episode_stats, evaluate, make_policy_env
 from mixture.training.metrics import MetricsLog
+from mixture.training.stats import bootstrap_iqm, iqm
 
 EVAL_SEED_OFFSET = 1_000_003
 
@@ -167,25 +178,55 @@ def obtain_demos(cfg: TrainConfig, overrides: dict, progress: bool = False, log=
     return load_demos(path, env_cfg)
 
 
+class _GroupPolicy(TensorDictModuleBase):
+    """The policies of a seed group acting in one env of ``S * E`` envs (block ``k`` = seed ``k``'s envs):
+    one vmapped forward of the stacked policies over the ``[S, E]`` view, each seed sampling from its own
+    generator (``generators``, swapped by the trainer for evaluation)."""
+
+    def __init__(self, ensemble: SeedEnsemble, generators: list[torch.Generator]):
+        super().__init__()
+        policy = ensemble.template.policy
+        self.in_keys, self.out_keys = list(policy.in_keys), list(policy.out_keys)
+        self._ensemble, self.generators = ensemble, generators
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        S = self._ensemble.size
+        x = td.select(*self.in_keys, strict=False).reshape(S, -1)
+        out = self._ensemble.vmap(lambda m, t: m.policy(t), x, generators=self.generators)
+        return td.update(out.reshape(td.batch_size))
+
+
 class Trainer:
-    """Train one algorithm on one preset; see the module docstring.
+    """Train one algorithm on one preset, for one seed or a group of seeds; see the module docstring.
 
     Args:
         cfg: a :class:`TrainConfig` (``None`` fields are filled from the per-difficulty defaults).
-        out: the run directory (``config.json``, ``metrics.csv``, ``checkpoints/``, ``summary.json``).
+        out: the run directory (``config.json``, ``metrics.csv``, ``checkpoints/``, ``summary.json``); for a
+            group, the group's directory: seed ``k``'s run is ``out/seed_<k>`` (a solo run's files), and
+            ``out/summary.json`` adds the IQM and 95 % bootstrap CI across seeds.
+        seeds: train these seeds together (default ``[cfg.seed]``, a solo run). With more than one, every
+            seed's parameters are stacked and each update is one vmapped call for all of them
+            (mixture.training.ensemble); seed ``k`` is initialised, sampled and seeded as its solo run.
         demos: a demonstration TensorDict (default: ``cfg.demos`` or the cached expert dataset).
         log: a ``print``-like callable for messages (demo generation, resume).
         progress: show a tqdm progress bar (frames/s, latest evaluation).
     """
 
-    def __init__(self, cfg: TrainConfig, out: str | os.PathLike, *, demos: TensorDictBase | None = None,
-                 log=print, progress: bool = False):
-        self.cfg = cfg = with_demo_env(fill_defaults(cfg))
+    def __init__(self, cfg: TrainConfig, out: str | os.PathLike, *, seeds=None,
+                 demos: TensorDictBase | None = None, log=print, progress: bool = False):
+        cfg = with_demo_env(fill_defaults(cfg))
+        self.seeds = [cfg.seed] if seeds is None else [int(s) for s in seeds]
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise InputError(f"seeds must be distinct integers, at least one; got {self.seeds}")
+        self.S = S = len(self.seeds)
         self.out = Path(out)
+        self.dirs = [self.out] if S == 1 else [self.out / f"seed_{s}" for s in self.seeds]
+        self.cfgs = [cfg] if S == 1 else [dataclasses.replace(cfg, seed=s, out=str(d))
+                                          for s, d in zip(self.seeds, self.dirs)]
+        self.cfg = self.cfgs[0]
         self.log = log
         self.progress = progress
         torch.set_num_threads(cfg.threads)
-        torch.manual_seed(cfg.seed)  # the modules' initialisation below draws from it, in this order
         self.algo = get_algorithm(cfg.algo)
         self.overrides = env_overrides(cfg)
         self.env_cfg = resolve(cfg.env, **self.overrides)  # resolved once; every env below is built from it
@@ -194,13 +235,21 @@ class Trainer:
         self._build_data()
         self._build_envs()
         self.iteration = 0
-        self.frames = 0
+        self.frames = 0  # per seed
         self.train_time = 0.0
-        self.best = math.inf
-        self.last_eval: dict = {}
+        self.bests = [math.inf] * S
+        self.last_evals: list[dict] = [{} for _ in range(S)]
         self.timings = {"collect": 0.0, "discriminator": 0.0, "policy": 0.0, "evaluate": 0.0}
-        self.metrics = MetricsLog(self.out / "metrics.csv", backend=cfg.logger, config=cfg,
-                                  exp_name=f"{cfg.algo}_{cfg.env}_s{cfg.seed}")
+        self.metrics_logs = [MetricsLog(d / "metrics.csv", backend=c.logger, config=c,
+                                        exp_name=f"{c.algo}_{c.env}_s{c.seed}")
+                             for c, d in zip(self.cfgs, self.dirs)]
+
+    # A solo run's attributes (the first seed's, for a group).
+    best = property(lambda self: self.bests[0], lambda self, v: self.bests.__setitem__(0, v))
+    last_eval = property(lambda self: self.last_evals[0], lambda self, v: self.last_evals.__setitem__(0, v))
+    metrics = property(lambda self: self.metrics_logs[0])
+    gen = property(lambda self: self.gens[0])
+    normalizer = property(lambda self: self.normalizers[0])
 
     def _load_demos(self, demos: TensorDictBase | None) -> TensorDictBase | None:
         """The demonstrations (given, ``cfg.demos`` or the cached expert set), checked against the env."""
@@ -215,58 +264,97 @@ class Trainer:
         check_layout(demos, self.env_cfg)  # also without metadata (a hand-built set or a clone)
         return demos
 
-    def _build_losses(self) -> None:
-        """Modules, losses, reward, normaliser and both optimisers. The trainer feeds env / dataset tensors it
-        has validated once, so the modules skip their per-call input scans (the non-finite checks still
-        stop a run that goes wrong)."""
+    def _make_loss(self) -> MixTURELoss:
+        """One seed's modules and loss, initialised from torch's global RNG (seeded by the caller)."""
         cfg, algo, env_cfg = self.cfg, self.algo, self.env_cfg
-        self.policy = make_policy(env_cfg, cfg.width, cfg.comm, validate=False)
-        self.critic = make_critic(env_cfg, cfg.width, validate=False)
-        self.disc = None
+        policy = make_policy(env_cfg, cfg.width, cfg.comm, validate=False)
+        critic = make_critic(env_cfg, cfg.width, validate=False)
+        disc = None
         if algo.reward == "gail":
-            self.disc = make_discriminator(env_cfg, cfg.discriminator, cfg.discriminator_width,
-                                           validate=False)
-        self.mim = None
+            disc = make_discriminator(env_cfg, cfg.discriminator, cfg.discriminator_width, validate=False)
+        mim = None
         if cfg.mim_coef > 0 and cfg.comm != "none":
-            self.mim = make_mim_decoder(env_cfg, cfg.width, "attention" if cfg.comm == "attention" else "mlp")
-        self.loss = MixTURELoss(
-            self.policy, self.critic, self.disc, self.mim,
+            mim = make_mim_decoder(env_cfg, cfg.width, "attention" if cfg.comm == "attention" else "mlp")
+        return MixTURELoss(
+            policy, critic, disc, mim,
             bc_coef=cfg.bc_coef if cfg.bc == "online" else 0.0, mim_coef=cfg.mim_coef, discriminator_coef=0.0,
             clip_epsilon=cfg.clip_epsilon, critic_coeff=cfg.critic_coef, entropy_coeff=cfg.entropy_coef,
             gamma=cfg.gamma, lmbda=cfg.lmbda,
         )
+
+    def _build_losses(self) -> None:
+        """Modules, losses, reward, normaliser and both optimisers. The trainer feeds env / dataset tensors it
+        has validated once, so the modules skip their per-call input scans (the non-finite checks still
+        stop a run that goes wrong). A group builds each seed's loss after ``torch.manual_seed(seed)`` (its
+        solo run's initialisation), stacks them (``self.ensemble``) and gives each seed a generator holding
+        the global RNG state its solo run has from there on (``self.rngs``)."""
+        cfg = self.cfg
+        members, self.rngs = [], None
+        for s in self.seeds:
+            torch.manual_seed(s)  # the modules' initialisation draws from it, in this order
+            members.append(self._make_loss())
+            if self.S > 1:
+                self.rngs = (self.rngs or []) + [torch.Generator().manual_seed(0)]
+                self.rngs[-1].set_state(torch.get_rng_state())
+        self.ensemble = SeedEnsemble(members) if self.S > 1 else None
+        self.loss = members[0] if self.S == 1 else self.ensemble.template
+        self.policy, self.critic = self.loss.policy, self.loss.critic
+        self.disc = self.loss.discriminator
+        self.mim = self.loss.mim.decoder if self.loss.mim is not None else None
         self.bc_loss = BCLoss(self.policy, 1.0)
         self.disc_loss = DiscriminatorLoss(self.disc) if self.disc is not None else None
         self.reward = GAILReward(self.disc, form=cfg.reward_form) if self.disc is not None else None
-        self.normalizer = RewardNormalizer(env_cfg, cfg.gamma) if cfg.normalize_reward and algo.ppo else None
-        self.params = self.loss.policy_parameters()
-        self.optim, self.disc_optim = self.loss.make_optimizers(cfg.lr, cfg.discriminator_lr,
-                                                                weight_decay=cfg.weight_decay)
+        normalize = cfg.normalize_reward and self.algo.ppo
+        self.normalizers = [RewardNormalizer(self.env_cfg, cfg.gamma) if normalize else None
+                            for _ in self.seeds]
+        if self.S == 1:
+            self.params = self.loss.policy_parameters()
+            self.optim, self.disc_optim = self.loss.make_optimizers(cfg.lr, cfg.discriminator_lr,
+                                                                    weight_decay=cfg.weight_decay)
+            return
+        # One Adam over the stacked tensors is S independent Adams (elementwise); the parameter order is a
+        # solo run's, so each seed's slice of the state is its solo optimiser state.
+        names = parameter_names(self.loss, self.loss.policy_parameters())
+        self.params = self.ensemble.parameters(names)
+        self.optim = make_adam(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.disc_optim = None
+        if self.disc is not None:
+            disc_names = parameter_names(self.loss, self.loss.discriminator_parameters())
+            self.disc_params = self.ensemble.parameters(disc_names)
+            self.disc_optim = make_adam(self.disc_params, lr=cfg.discriminator_lr)
 
     def _build_data(self) -> None:
-        """The trainer's generator, the demo transitions / segments and their persistent samplers."""
+        """Each seed's generator, the demo transitions / segments and each seed's persistent samplers."""
         cfg = self.cfg
-        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.gens = [torch.Generator().manual_seed(s) for s in self.seeds]
+        self.disc_samplers = self.bc_samplers = [None] * self.S
         if self.demos is not None:
             from mixture.data.segments import split_segments
             self.demo_flat = self.demos.select(*self._disc_keys()) if self.disc is not None else None
             self.demo_segments = split_segments(self.demos, cfg.segment_len)
-            self.disc_sampler = IndexSampler(self.demos.shape[0], self.gen)
-            self.bc_sampler = IndexSampler(self.demo_segments.shape[0], self.gen)
+            self.disc_samplers = [IndexSampler(self.demos.shape[0], g) for g in self.gens]
+            self.bc_samplers = [IndexSampler(self.demo_segments.shape[0], g) for g in self.gens]
+
+    disc_sampler = property(lambda self: self.disc_samplers[0])
+    bc_sampler = property(lambda self: self.bc_samplers[0])
 
     def _build_envs(self) -> None:
-        """The collector over ``num_envs`` envs (PPO methods) and the evaluation env, from ``env_cfg``."""
+        """The collector over ``num_envs`` envs per seed (PPO methods) and the evaluation env, from
+        ``env_cfg``. A group's ``S * num_envs`` envs are one env, block ``k`` seeded as seed ``k``'s."""
         cfg = self.cfg
         self.collector = None
+        self.actor = self.policy if self.S == 1 else _GroupPolicy(self.ensemble, self.rngs)
         if self.algo.ppo:
             primer = self.policy.make_tensordict_primer()
-            self.env = make_policy_env(self.env_cfg, cfg.num_envs, cfg.seed, [primer])
-            self.collector = Collector(self.env, self.policy, frames_per_batch=cfg.frames_per_batch,
+            self.env = make_policy_env(self.env_cfg, cfg.num_envs * self.S, cfg.seed, [primer])
+            if self.S > 1:
+                self.env.base_env.set_block_seeds(self.seeds)
+            self.collector = Collector(self.env, self.actor, frames_per_batch=cfg.frames_per_batch * self.S,
                                        total_frames=-1, auto_register_policy_transforms=False)
         self.eval_env = self._eval_env(cfg.eval_episodes)
 
     def _eval_env(self, episodes: int):
-        return make_policy_env(self.env_cfg, episodes, self.cfg.seed + EVAL_SEED_OFFSET,
+        return make_policy_env(self.env_cfg, episodes * self.S, self.cfg.seed + EVAL_SEED_OFFSET,
                                [self.policy.make_tensordict_primer()])
 
     # ------------------------------------------------------------------ helpers
@@ -280,284 +368,448 @@ class Trainer:
             return max(1, math.ceil(c.frames / c.frames_per_batch))
         return c.iterations
 
+    def _call(self, fn, *args) -> TensorDictBase:
+        """``fn(loss, *args_k)`` for every seed, stacked ``[S, ...]``: a solo run calls it on ``args[0]``
+        (torch's global RNG), a group in one vmapped call over the stacked parameters (each seed's
+        generator)."""
+        if self.ensemble is None:
+            return fn(self.loss, *(a[0] for a in args)).unsqueeze(0)
+        return self.ensemble.vmap(fn, *args, generators=self.rngs)
+
+    def _stack(self, parts: list) -> TensorDictBase:
+        """One TensorDict per seed, stacked ``[S, ...]``."""
+        return parts[0].unsqueeze(0) if self.S == 1 else torch.stack(parts)
+
     def _check(self, out: TensorDictBase, where: str) -> None:
-        bad = [k for k, v in out.items() if k.startswith("loss_") and not torch.isfinite(v).all()]
-        if bad:
-            raise self._nonfinite(", ".join(bad), where)
+        """``out`` ``[S]``: refuse a non-finite ``loss_*`` (naming the seed in a group)."""
+        for k in range(self.S):
+            bad = [key for key, v in out.items()
+                   if key.startswith("loss_") and not torch.isfinite(v[k]).all()]
+            if bad:
+                raise self._nonfinite(", ".join(bad), where, k)
 
-    def _nonfinite(self, what: str, where: str) -> NonFiniteLossError:
+    def _nonfinite(self, what: str, where: str, k: int = 0) -> NonFiniteLossError:
+        seed = f"seed {self.seeds[k]}: " if self.S > 1 else ""
+        ck = self.out / "checkpoints" if self.S == 1 else self.out / "checkpoints" / "group.pt"
         return NonFiniteLossError(
-            f"non-finite {what} at iteration {self.iteration + 1} ({where}); stopping. The last good "
-            f"checkpoint is kept in {self.out / 'checkpoints'} (lower --lr, or check the demos).")
+            f"{seed}non-finite {what} at iteration {self.iteration + 1} ({where}); stopping. The last good "
+            f"checkpoint is kept in {ck} (lower --lr, or check the demos).")
 
-    def _step(self, total: torch.Tensor, where: str = "policy update") -> float:
-        """Backward, clip, Adam step; a non-finite gradient norm stops the run before the step."""
+    def _step(self, total: torch.Tensor, where: str = "policy update") -> torch.Tensor:
+        """``total`` ``[S]``: backward, clip (each seed by its own norm), Adam step; a non-finite gradient
+        norm stops the run before the step. Returns the norms ``[S]``."""
         self.optim.zero_grad(set_to_none=True)
-        total.backward()
-        if self.cfg.max_grad_norm is not None:
-            norm = float(torch.nn.utils.clip_grad_norm_(self.params, self.cfg.max_grad_norm))
+        total.sum().backward()
+        if self.ensemble is not None:
+            norms = self.ensemble.clip_grad_norms(self.params, self.cfg.max_grad_norm)
+        elif self.cfg.max_grad_norm is not None:
+            norms = torch.nn.utils.clip_grad_norm_(self.params, self.cfg.max_grad_norm).reshape(1)
         else:  # no clipping (the original's medium / hard runs); the norm is still logged
-            norm = float(torch.nn.utils.get_total_norm([p.grad for p in self.params if p.grad is not None]))
-        if not math.isfinite(norm):
-            raise self._nonfinite("gradient norm", where)
+            grads = [p.grad for p in self.params if p.grad is not None]
+            norms = torch.nn.utils.get_total_norm(grads).reshape(1)
+        finite = torch.isfinite(norms)
+        if not bool(finite.all()):
+            raise self._nonfinite("gradient norm", where, int((~finite).nonzero()[0]))
         self.optim.step()
-        return norm
+        return norms.detach()
 
     def _check_weights(self) -> None:
         """Refuse to go on (and to checkpoint) with a non-finite weight anywhere in the loss."""
-        bad = [n for n, p in self.loss.named_parameters() if not torch.isfinite(p).all()]
-        if bad:
-            raise self._nonfinite(f"weights {', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''}",
-                                  "after the update")
+        if self.ensemble is None:
+            named = [(n, p.unsqueeze(0)) for n, p in self.loss.named_parameters()]
+        else:
+            named = [(".".join(k), v) for k, v in self.ensemble.params.items(True, True)
+                     if isinstance(v, torch.nn.Parameter)]
+        for k in range(self.S):
+            bad = [n for n, p in named if not torch.isfinite(p[k]).all()]
+            if bad:
+                raise self._nonfinite(f"weights {', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''}",
+                                      "after the update", k)
+
+    @staticmethod
+    def _accumulate(stats: dict, out: TensorDictBase, divisor: int = 1) -> None:
+        """``stats[key] += mean(out[key]) / divisor`` per seed, in float64 (a solo run's Python floats)."""
+        for key, v in out.items():
+            v = v.detach().reshape(v.shape[0], -1).mean(1).double() / divisor  # [S]
+            stats[key] = stats[key] + v if key in stats else v
 
     # ------------------------------------------------------------------ updates
     @torch.no_grad()
     def _rewards(self, data: TensorDictBase) -> None:
+        """``data`` ``[S, E, T]``: GAIL rewards with each seed's discriminator, then its normaliser."""
         if self.reward is not None:
-            self.reward(data)
-        if self.normalizer is not None:
-            self.normalizer(data)
+            keys = self._disc_keys()
+            out = self._call(lambda m, d: self.reward(d.select(*keys)).select(*self.reward.out_keys), data)
+            for key in self.reward.out_keys:
+                data.set(key, out.get(key))
+        for k, norm in enumerate(self.normalizers):
+            if norm is not None:
+                part = norm(data[k].select(*norm.in_keys))
+                for key in norm.out_keys:
+                    data.get(key)[k] = part.get(key)
 
     def _update_discriminator(self, data: TensorDictBase) -> dict:
         c = self.cfg
-        flat = data.select(*self._disc_keys()).reshape(-1)
+        flat = data.select(*self._disc_keys()).reshape(self.S, -1)
         bs = c.discriminator_batch
-        n = flat.shape[0] // bs
-        perm = torch.randperm(flat.shape[0], generator=self.gen)
-        stats = {"loss_discriminator": 0.0, "d_expert": 0.0, "d_policy": 0.0}
+        n = flat.shape[1] // bs
+        perms = [torch.randperm(flat.shape[1], generator=g) for g in self.gens]
+        stats: dict = {}
         # One gather for the whole update, then slices (as in ``_update_policy``; same samples, same order).
-        policy = flat[perm[: n * bs]]
-        expert = self.demo_flat[self.disc_sampler.next_many(bs, n)]
-        for k in range(n):
-            pol, exp = policy[k * bs : (k + 1) * bs], expert[k * bs : (k + 1) * bs]
-            out = self.disc_loss(pol, exp)
+        policy = self._stack([flat[k][perms[k][: n * bs]] for k in range(self.S)])
+        expert = self._stack([self.demo_flat[self.disc_samplers[k].next_many(bs, n)] for k in range(self.S)])
+        for i in range(n):
+            pol, exp = policy[:, i * bs : (i + 1) * bs], expert[:, i * bs : (i + 1) * bs]
+            out = self._call(lambda m, a, b: self.disc_loss(a, b), pol, exp)
             self._check(out, "discriminator")
             self.disc_optim.zero_grad(set_to_none=True)
-            out["loss_discriminator"].backward()
+            out["loss_discriminator"].sum().backward()
             self.disc_optim.step()
-            for key in stats:
-                if key in out.keys():
-                    stats[key] += float(out[key].detach().mean()) / max(n, 1)
-        return stats
+            self._accumulate(stats, out.select(*(k for k in ("loss_discriminator", "d_expert", "d_policy")
+                                                 if k in out.keys())), max(n, 1))
+        zero = torch.zeros(self.S, dtype=torch.float64)
+        return {k: stats.get(k, zero) for k in ("loss_discriminator", "d_expert", "d_policy")}
 
     def _update_policy(self, data: TensorDictBase) -> dict:
         c = self.cfg
-        E, T = data.shape
+        S, E, T = data.shape
         L, mb = c.segment_len, c.segments_per_minibatch
-        stats: dict[str, float] = {}
+        stats: dict = {}
         count = 0
         for _ in range(c.ppo_epochs):
-            with torch.no_grad():
-                self.loss.compute_advantage(data)  # recomputed every epoch with the current critic
-            segs = data.exclude("next").reshape(E, T // L, L).reshape(-1, L)
-            perm = torch.randperm(segs.shape[0], generator=self.gen)
-            n = segs.shape[0] // mb
+            with torch.no_grad():  # recomputed every epoch with the current critic
+                data = self._call(lambda m, d: m.compute_advantage(d), data)
+            segs = data.exclude("next").reshape(S, E, T // L, L).reshape(S, -1, L)
+            perms = [torch.randperm(segs.shape[1], generator=g) for g in self.gens]
+            n = segs.shape[1] // mb
             # One gather per epoch, then a slice (views) per minibatch: indexing the ~30-key segment and
             # ~40-key demo TensorDicts per minibatch cost ~1 ms of an 8-segment step. Same samples in the
-            # same order (nothing else draws from ``self.gen`` inside the loop).
-            shuffled = segs[perm[: n * mb]]
+            # same order (nothing else draws from a seed's generator inside the loop).
+            shuffled = self._stack([segs[k][perms[k][: n * mb]] for k in range(self.S)])
             experts = None
             if c.bc == "online" and self.demos is not None:
-                experts = self.demo_segments[self.bc_sampler.next_many(mb, n)]
-            for k in range(n):
-                batch = shuffled[k * mb : (k + 1) * mb]
-                expert = None if experts is None else experts[k * mb : (k + 1) * mb]
-                out = self.loss(batch, expert=expert)
+                experts = self._stack([self.demo_segments[self.bc_samplers[k].next_many(mb, n)]
+                                       for k in range(self.S)])
+            for i in range(n):
+                batch = shuffled[:, i * mb : (i + 1) * mb]
+                if experts is None:
+                    out = self._call(lambda m, b: m(b, expert=None), batch)
+                else:
+                    out = self._call(lambda m, b, e: m(b, expert=e), batch, experts[:, i * mb : (i + 1) * mb])
                 self._check(out, "policy update")
                 total = sum(v for key, v in out.items() if key.startswith("loss_")
                             and key != "loss_discriminator")
-                norm = self._step(total)
+                norms = self._step(total)
                 count += 1
-                for key, v in out.items():
-                    stats[key] = stats.get(key, 0.0) + float(v.detach().mean())
-                stats["grad_norm"] = stats.get("grad_norm", 0.0) + norm
+                self._accumulate(stats, out)
+                stats["grad_norm"] = stats.get("grad_norm", 0.0) + norms.double()
         return {k: v / max(count, 1) for k, v in stats.items()}
 
     def _bc_epoch(self) -> dict:
         """One pass of offline BC over the demo segments (``bc-dc``, ``--bc offline`` pretraining)."""
         mb = self.cfg.segments_per_minibatch
         n = max(1, self.demo_segments.shape[0] // mb)
-        total = 0.0
+        total = torch.zeros(self.S, dtype=torch.float64)
         for _ in range(n):
-            out = self.bc_loss(self.demo_segments[self.bc_sampler.next(mb)])
+            batch = self._stack([self.demo_segments[self.bc_samplers[k].next(mb)] for k in range(self.S)])
+            out = self._call(lambda m, b: self.bc_loss(b), batch)
             self._check(out, "behaviour cloning")
             self._step(out["loss_bc"], "behaviour cloning")
-            total += float(out["loss_bc"].detach())
+            total += out["loss_bc"].detach().double()
         return {"loss_bc": total / n}
 
     # ------------------------------------------------------------------ evaluation / checkpoints
     def evaluate(self, episodes: int | None = None) -> dict:
+        """Evaluate the current policy (a solo run's result dict; :meth:`evaluate_seeds` for a group)."""
+        return self.evaluate_seeds(episodes)[0]
+
+    @torch.no_grad()
+    def evaluate_seeds(self, episodes: int | None = None) -> list[dict]:
+        """Each seed's evaluation: ``episodes`` first episodes of envs seeded ``seed + EVAL_SEED_OFFSET +
+        7919 * iteration`` under actions sampled from ``seed + 31 * iteration`` (a group runs all seeds'
+        episodes as one env, block ``k`` seed ``k``'s)."""
         t0 = time.perf_counter()
         env = self.eval_env
-        if episodes is not None and episodes != self.cfg.eval_episodes:
+        episodes = self.cfg.eval_episodes if episodes is None else episodes
+        if episodes != self.cfg.eval_episodes:
             env = self._eval_env(episodes)
-        env.base_env.set_seed(self.cfg.seed + EVAL_SEED_OFFSET + 7919 * self.iteration)
-        rng = torch.get_rng_state()  # evaluation must not change the training stream
-        torch.manual_seed(self.cfg.seed + 31 * self.iteration)
-        result = evaluate(self.policy, env, greedy=self.cfg.greedy_eval)
-        torch.set_rng_state(rng)
+        it = self.iteration
+        if self.S == 1:
+            env.base_env.set_seed(self.cfg.seed + EVAL_SEED_OFFSET + 7919 * it)
+            rng = torch.get_rng_state()  # evaluation must not change the training stream
+            torch.manual_seed(self.cfg.seed + 31 * it)
+            results = [evaluate(self.policy, env, greedy=self.cfg.greedy_eval)]
+            torch.set_rng_state(rng)
+        else:
+            env.base_env.set_block_seeds([s + EVAL_SEED_OFFSET + 7919 * it for s in self.seeds])
+            gens = [torch.Generator().manual_seed(s + 31 * it) for s in self.seeds]
+            actor = _GroupPolicy(self.ensemble, gens)
+            mode = ExplorationType.DETERMINISTIC if self.cfg.greedy_eval else ExplorationType.RANDOM
+            with set_exploration_type(mode):
+                length, won = first_episodes(env, actor)
+            results = [episode_stats(length[k * episodes : (k + 1) * episodes],
+                                     won[k * episodes : (k + 1) * episodes]) for k in range(self.S)]
         self.timings["evaluate"] += time.perf_counter() - t0
-        return result
+        return results
 
-    def state_dict(self) -> dict:
+    def member_state_dict(self, k: int) -> dict:
+        """Seed ``k``'s checkpoint, in a solo run's format (``mixture eval`` reads it; a solo run's also
+        holds the env and collector state, a group's are in the group checkpoint)."""
+        solo = self.S == 1
         state = {
             "iteration": self.iteration, "frames": self.frames, "train_time": self.train_time,
-            "best": self.best, "last_eval": self.last_eval, "timings": dict(self.timings),
-            "config": self.cfg.to_json(),
-            "loss": self.loss.state_dict(), "optim": self.optim.state_dict(),
-            "torch_rng": torch.get_rng_state(), "gen": self.gen.get_state(),
+            "best": self.bests[k], "last_eval": self.last_evals[k], "timings": dict(self.timings),
+            "config": self.cfgs[k].to_json(),
+            "loss": self.loss.state_dict() if solo else self.ensemble.member_state_dict(k),
+            "optim": self.optim.state_dict() if solo else slice_optimizer_state(self.optim.state_dict(), k),
+            "torch_rng": torch.get_rng_state() if solo else self.rngs[k].get_state(),
+            "gen": self.gens[k].get_state(),
         }
-        if self.normalizer is not None:
-            state["normalizer"] = self.normalizer.state_dict()
+        if self.normalizers[k] is not None:
+            state["normalizer"] = self.normalizers[k].state_dict()
         if self.disc_optim is not None:
-            state["disc_optim"] = self.disc_optim.state_dict()
+            d = self.disc_optim.state_dict()
+            state["disc_optim"] = d if solo else slice_optimizer_state(d, k)
         if self.demos is not None:
-            state["samplers"] = {"disc": self.disc_sampler.state_dict(), "bc": self.bc_sampler.state_dict()}
-        if self.collector is not None:
+            state["samplers"] = {"disc": self.disc_samplers[k].state_dict(),
+                                 "bc": self.bc_samplers[k].state_dict()}
+        if not solo:
+            state["group"] = {"dir": str(self.out), "seeds": list(self.seeds)}
+        elif self.collector is not None:
             state["env"] = self.env.base_env.get_env_state()
             state["carrier"] = self.collector._carrier.clone()  # current obs, hidden states, is_init
         return state
 
-    def load_state_dict(self, state: dict) -> None:
-        saved = TrainConfig.from_json(state["config"])
-        if saved != self.cfg:
+    def state_dict(self) -> dict:
+        """The run's checkpoint: a solo run's (:meth:`member_state_dict`), or a group's: every seed's plus
+        the shared env and collector state."""
+        if self.S == 1:
+            return self.member_state_dict(0)
+        state = {"seeds": list(self.seeds), "members": [self.member_state_dict(k) for k in range(self.S)]}
+        if self.collector is not None:
+            state["env"] = self.env.base_env.get_env_state()
+            state["carrier"] = self.collector._carrier.clone()
+        return state
+
+    def _check_config(self, saved_json: str, k: int) -> None:
+        saved = TrainConfig.from_json(saved_json)
+        cfg = self.cfgs[k]
+        if saved != cfg:
             diff = [f.name for f in saved.__dataclass_fields__.values()
-                    if getattr(saved, f.name) != getattr(self.cfg, f.name) and f.name != "out"]
+                    if getattr(saved, f.name) != getattr(cfg, f.name) and f.name != "out"]
             if diff:
                 raise InputError(f"--resume: the checkpoint was written with a different config ({diff})")
-        self.iteration, self.frames = state["iteration"], state["frames"]
-        self.train_time = state["train_time"]
-        self.best, self.last_eval, self.timings = state["best"], state["last_eval"], state["timings"]
-        self.loss.load_state_dict(state["loss"])
-        self.optim.load_state_dict(state["optim"])
-        if self.normalizer is not None:  # its running buffers are sized lazily: adopt the saved ones
-            for name, value in state["normalizer"].items():
-                self.normalizer._buffers[name] = value.clone()
-        if self.disc_optim is not None:
-            self.disc_optim.load_state_dict(state["disc_optim"])
-        if self.demos is not None:
-            self.disc_sampler.load_state_dict(state["samplers"]["disc"])
-            self.bc_sampler.load_state_dict(state["samplers"]["bc"])
+
+    def load_state_dict(self, state: dict) -> None:
+        if self.S == 1 and "group" in state:
+            g = state["group"]
+            raise InputError(f"this run was trained as seed of the group {g['dir']} (seeds {g['seeds']}); "
+                             f"resume the group: mixture train --seeds {' '.join(map(str, g['seeds']))} "
+                             f"--out {g['dir']} --resume")
+        members = [state] if self.S == 1 else state["members"]
+        if self.S > 1 and list(state["seeds"]) != self.seeds:
+            raise InputError(f"--resume: the group checkpoint holds seeds {state['seeds']}, not {self.seeds}")
+        for k, m in enumerate(members):
+            self._check_config(m["config"], k)
+        first = members[0]
+        self.iteration, self.frames = first["iteration"], first["frames"]
+        self.train_time, self.timings = first["train_time"], first["timings"]
+        self.bests = [m["best"] for m in members]
+        self.last_evals = [m["last_eval"] for m in members]
+        if self.S == 1:
+            self.loss.load_state_dict(first["loss"])
+            self.optim.load_state_dict(first["optim"])
+            if self.disc_optim is not None:
+                self.disc_optim.load_state_dict(first["disc_optim"])
+        else:
+            for k, m in enumerate(members):
+                self.ensemble.load_member_state_dict(k, m["loss"])
+                self.rngs[k].set_state(m["torch_rng"])
+            self.optim.load_state_dict(stack_optimizer_states([m["optim"] for m in members]))
+            if self.disc_optim is not None:
+                self.disc_optim.load_state_dict(stack_optimizer_states([m["disc_optim"] for m in members]))
+        for k, m in enumerate(members):
+            if self.normalizers[k] is not None:  # its running buffers are sized lazily: adopt the saved ones
+                for name, value in m["normalizer"].items():
+                    self.normalizers[k]._buffers[name] = value.clone()
+            if self.demos is not None:
+                self.disc_samplers[k].load_state_dict(m["samplers"]["disc"])
+                self.bc_samplers[k].load_state_dict(m["samplers"]["bc"])
+            self.gens[k].set_state(m["gen"])
         if self.collector is not None:
             self.env.base_env.set_env_state(state["env"])
             self.collector._carrier.update(state["carrier"])
-        torch.set_rng_state(state["torch_rng"])
-        self.gen.set_state(state["gen"])
+        if self.S == 1:
+            torch.set_rng_state(first["torch_rng"])
 
-    def save_checkpoint(self, best: bool = False) -> None:
-        ck = self.out / "checkpoints"
-        state = self.state_dict()
-        atomic_save(state, ck / "last.pt")
-        if best:
-            atomic_save(state, ck / "best.pt")
+    @property
+    def checkpoint_path(self) -> Path:
+        """What ``--resume`` reads: ``checkpoints/last.pt`` (solo) or ``checkpoints/group.pt`` (a group)."""
+        return self.out / "checkpoints" / ("last.pt" if self.S == 1 else "group.pt")
+
+    def save_checkpoint(self, best=False) -> None:
+        """``last.pt`` (and ``best.pt`` where ``best``: a bool, or one per seed) of every seed; a group's
+        ``group.pt`` is written last, so a run killed while saving resumes from the previous one."""
+        bests = [best] * self.S if isinstance(best, bool) else list(best)
+        if self.S == 1:
+            state = self.state_dict()
+            atomic_save(state, self.checkpoint_path)
+            if bests[0]:
+                atomic_save(state, self.out / "checkpoints" / "best.pt")
+            return
+        for k, d in enumerate(self.dirs):
+            member = self.member_state_dict(k)
+            atomic_save(member, d / "checkpoints" / "last.pt")
+            if bests[k]:
+                atomic_save(member, d / "checkpoints" / "best.pt")
+        atomic_save(self.state_dict(), self.checkpoint_path)
 
     def resume(self) -> bool:
-        """Continue from ``checkpoints/last.pt`` if present; returns whether it did."""
-        path = self.out / "checkpoints" / "last.pt"
+        """Continue from the last checkpoint if present; returns whether it did."""
+        path = self.checkpoint_path
         if not path.exists():
             return False
         self.load_state_dict(load_checkpoint(path))
-        self.metrics.truncate(self.iteration)
-        self.log(f"resumed from {path} at iteration {self.iteration} ({self.frames} frames)")
+        for m in self.metrics_logs:
+            m.truncate(self.iteration)
+        self.log(f"resumed from {path} at iteration {self.iteration} ({self.frames} frames"
+                 f"{' per seed' if self.S > 1 else ''})")
         return True
 
     # ------------------------------------------------------------------ main loop
-    def train_iteration(self) -> dict:
-        row: dict = {}
+    def train_iteration(self) -> list[dict]:
+        """One iteration for every seed; returns each seed's metrics row (a solo run's: a list of one)."""
+        rows: dict = {}
         t0 = time.perf_counter()
         if not self.algo.ppo:
-            row.update(self._bc_epoch())
+            rows.update(self._bc_epoch())
             self._check_weights()
             self.train_time += time.perf_counter() - t0
             self.timings["policy"] += time.perf_counter() - t0
-            return row
+            return self._rows(rows)
         if self.iteration == 0 and self.cfg.bc_pretrain_epochs:  # offline BC; with bc online too, if asked
             for _ in range(self.cfg.bc_pretrain_epochs):
-                row.update(self._bc_epoch())
+                rows.update(self._bc_epoch())
         data = self.collector.rollout()
+        data = data.reshape(self.S, -1, *data.shape[1:])  # [S, E, T]
         t1 = time.perf_counter()
         self._rewards(data)
         for g in self.env_cfg.groups:
-            row[f"reward_{g}"] = float(data["next", g, "reward"].mean())
+            rows[f"reward_{g}"] = torch.stack([data["next", g, "reward"][k].mean() for k in range(self.S)])
         if self.disc is not None:
-            row.update(self._update_discriminator(data))
+            rows.update(self._update_discriminator(data))
         t2 = time.perf_counter()
-        row.update(self._update_policy(data))
+        rows.update(self._update_policy(data))
         self._check_weights()
         t3 = time.perf_counter()
-        self.frames += data.numel()
+        self.frames += data[0].numel()
         self.timings["collect"] += t1 - t0
         self.timings["discriminator"] += t2 - t1
         self.timings["policy"] += t3 - t2
         self.train_time += t3 - t0
-        return row
+        return self._rows(rows)
+
+    def _rows(self, stats: dict) -> list[dict]:
+        return [{key: float(v[k]) for key, v in stats.items()} for k in range(self.S)]
 
     def run(self, resume: bool = False) -> dict:
         """Train to the end of the budget (continuing a killed run with ``resume=True``); returns the
-        summary also written to ``summary.json``."""
-        self.out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(self.cfg.to_json(), self.out / "config.json")
+        summary also written to ``summary.json`` (a group's: ``out/summary.json``)."""
+        for c, d in zip(self.cfgs, self.dirs):
+            d.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(c.to_json(), d / "config.json")
         resumed = resume and self.resume()
         if not resumed:
-            self.metrics.truncate(0)
-            ev = self.evaluate()
-            self.last_eval = ev
-            self.best = ev["episode_len_mean"]
-            self.metrics.write({"iteration": 0, "frames": 0, **ev})
+            for m in self.metrics_logs:
+                m.truncate(0)
+            self.last_evals = self.evaluate_seeds()
+            self.bests = [ev["episode_len_mean"] for ev in self.last_evals]
+            for m, ev in zip(self.metrics_logs, self.last_evals):
+                m.write({"iteration": 0, "frames": 0, **ev})
             self.save_checkpoint(best=True)
         total = self.total_iterations
         bar = None
         if self.progress:
             from tqdm import tqdm
-            bar = tqdm(total=total, initial=self.iteration, desc=f"{self.cfg.algo} {self.cfg.env}",
+            seeds = f" seeds {','.join(map(str, self.seeds))}" if self.S > 1 else ""
+            bar = tqdm(total=total, initial=self.iteration, desc=f"{self.cfg.algo} {self.cfg.env}{seeds}",
                        unit="it", dynamic_ncols=True)
         try:
             while self.iteration < total:
-                row = self.train_iteration()
+                rows = self.train_iteration()
                 self.iteration += 1
-                row.update(iteration=self.iteration, frames=self.frames,
-                           env_steps_per_s=self.frames / max(self.train_time, 1e-9))
                 evaluated = self.iteration % self.cfg.eval_every == 0 or self.iteration == total
                 if evaluated:
-                    self.last_eval = ev = self.evaluate()
-                    row.update(ev)
-                is_best = evaluated and self.last_eval["episode_len_mean"] < self.best
-                if is_best:
-                    self.best = self.last_eval["episode_len_mean"]
-                self.metrics.write(row)
-                if is_best or self.iteration % self.cfg.checkpoint_every == 0 or self.iteration == total:
+                    self.last_evals = self.evaluate_seeds()
+                is_best = [evaluated and ev["episode_len_mean"] < b
+                           for ev, b in zip(self.last_evals, self.bests)]
+                for k, row in enumerate(rows):
+                    row.update(iteration=self.iteration, frames=self.frames,
+                               env_steps_per_s=self.frames / max(self.train_time, 1e-9))
+                    if evaluated:
+                        row.update(self.last_evals[k])
+                    if is_best[k]:
+                        self.bests[k] = self.last_evals[k]["episode_len_mean"]
+                    self.metrics_logs[k].write(row)
+                if any(is_best) or self.iteration % self.cfg.checkpoint_every == 0 or self.iteration == total:
                     self.save_checkpoint(best=is_best)
                 if bar is not None:
                     bar.update(1)
-                    bar.set_postfix(fps=f"{row['env_steps_per_s']:.0f}",
-                                    ep_len=f"{self.last_eval.get('episode_len_mean', float('nan')):.2f}",
-                                    win=f"{self.last_eval.get('success_rate', float('nan')):.2f}")
+                    lens = [ev.get("episode_len_mean", float("nan")) for ev in self.last_evals]
+                    wins = [ev.get("success_rate", float("nan")) for ev in self.last_evals]
+                    bar.set_postfix(fps=f"{self.S * self.frames / max(self.train_time, 1e-9):.0f}",
+                                    ep_len=f"{iqm(lens):.2f}", win=f"{iqm(wins):.2f}")
         finally:
             if bar is not None:
                 bar.close()
-            self.metrics.close()
+            for m in self.metrics_logs:
+                m.close()
         return self.write_summary()
 
-    def write_summary(self) -> dict:
-        import json
-
+    def _summary(self, k: int) -> dict:
         from mixture.data import episode_lengths
 
+        ev, cfg = self.last_evals[k], self.cfgs[k]
         summary = {
-            "env": self.cfg.env, "algo": self.cfg.algo, "seed": self.cfg.seed,
+            "env": cfg.env, "algo": cfg.algo, "seed": cfg.seed,
             "iterations": self.iteration, "frames": self.frames,
-            "episode_len_mean": self.last_eval.get("episode_len_mean"),
-            "episode_len_std": self.last_eval.get("episode_len_std"),
-            "success_rate": self.last_eval.get("success_rate"),
-            "best_episode_len_mean": self.best,
+            "episode_len_mean": ev.get("episode_len_mean"),
+            "episode_len_std": ev.get("episode_len_std"),
+            "success_rate": ev.get("success_rate"),
+            "best_episode_len_mean": self.bests[k],
             "env_steps_per_s": self.frames / self.train_time if self.train_time and self.frames else None,
             "train_time_s": self.train_time, "timings_s": self.timings,
         }
         if self.demos is not None:
-            lengths = episode_lengths(self.demos).float()
-            summary["expert_episode_len_mean"] = float(lengths.mean())
-        atomic_write_text(json.dumps(summary, indent=2), self.out / "summary.json")
+            summary["expert_episode_len_mean"] = float(episode_lengths(self.demos).float().mean())
         return summary
+
+    def write_summary(self) -> dict:
+        """Each seed's ``summary.json``; a group's ``out/summary.json`` adds, across seeds, the IQM and the
+        95 % bootstrap CI of the final ``episode_len_mean`` and ``success_rate`` (``<key>_iqm``,
+        ``<key>_ci95``) and the aggregate ``env_steps_per_s`` (all seeds' frames over the wall time)."""
+        import json
+
+        runs = [self._summary(k) for k in range(self.S)]
+        for summary, d in zip(runs, self.dirs):
+            atomic_write_text(json.dumps(summary, indent=2), d / "summary.json")
+        if self.S == 1:
+            return runs[0]
+        group = {"env": self.cfg.env, "algo": self.cfg.algo, "seeds": list(self.seeds),
+                 "iterations": self.iteration, "frames": self.frames * self.S,
+                 "env_steps_per_s": self.frames * self.S / self.train_time if self.train_time else None,
+                 "train_time_s": self.train_time, "timings_s": self.timings}
+        for key in ("episode_len_mean", "success_rate"):
+            values = [r[key] for r in runs]
+            lo, _, hi = bootstrap_iqm([[v] for v in values])
+            group[f"{key}_iqm"] = iqm(values)
+            group[f"{key}_ci95"] = [float(lo[0]), float(hi[0])]
+            group[key] = values
+        if "expert_episode_len_mean" in runs[0]:
+            group["expert_episode_len_mean"] = runs[0]["expert_episode_len_mean"]
+        group["runs"] = {str(s): str(d) for s, d in zip(self.seeds, self.dirs)}
+        atomic_write_text(json.dumps(group, indent=2), self.out / "summary.json")
+        return group
 
 
 def load_run(run_dir: str | os.PathLike, which: str = "best"):

@@ -33,8 +33,9 @@ def group(tmp_path_factory):
     for s in SEEDS:
         cfg = make_config("fc-5x5", "mixture", seed=s, **(TINY | {"frames_per_batch": 256, "width": 16}))
         tr = Trainer(cfg, tmp_path_factory.mktemp(f"s{s}"))
-        data = tr.collector.rollout()
+        data = tr.collector.rollout().unsqueeze(0)  # the trainer's [S, E, T] layout, one seed
         tr._rewards(data)
+        data = data[0]
         with torch.no_grad():
             tr.loss.compute_advantage(data)
         E, T = data.shape

@@ -19,8 +19,9 @@ from mixture.training.trainer import IndexSampler, NonFiniteLossError, Trainer
 
 def _segments(tr: Trainer):
     """One collected iteration, rewarded and with advantages, cut as ``_update_policy`` cuts it."""
-    data = tr.collector.rollout()
+    data = tr.collector.rollout().unsqueeze(0)  # the trainer's [S, E, T] layout, one seed
     tr._rewards(data)
+    data = data[0]
     with torch.no_grad():
         tr.loss.compute_advantage(data)
     E, T = data.shape
@@ -60,7 +61,7 @@ def test_bc_pretraining_runs_once_and_lowers_the_demo_nll(tmp_path, monkeypatch,
     with torch.no_grad():
         after_pretraining = nll(demo_segs)["loss_bc"].item()
     tr.iteration += 1
-    row = tr.train_iteration()
+    row = tr.train_iteration()[0]
     assert calls == [0, 0, 0]  # three epochs before the first PPO iteration, none afterwards
     assert after_pretraining < before - 0.1
     assert ("loss_bc" in row) == (bc == "online")  # the PPO iteration's own BC term
@@ -82,7 +83,7 @@ def test_a_trained_discriminator_rewards_expert_transitions_above_the_policys(tm
     tr = Trainer(cfg, tmp_path / "run")
     batches = [tr.collector.rollout() for _ in range(2)]
     for k in range(20):  # 160 discriminator steps; the policy stays the random initial one
-        tr._update_discriminator(batches[k % 2])
+        tr._update_discriminator(batches[k % 2].unsqueeze(0))  # [S=1, E, T]
     fresh = tr.collector.rollout()  # held out
     expert = tr.demo_flat[torch.randperm(tr.demo_flat.shape[0])[:512]].clone()
     with torch.no_grad():

@@ -56,9 +56,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "preset the demo set was recorded for (its message channel is always the set's)")
     p.add_argument("--algo", default="mixture", help=f"one of {', '.join(list_algorithms())}")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                   help="train these seeds together in one process (vectorised: one vmapped update for all); "
+                   "--out DIR gets DIR/seed_<S>/ per seed and DIR/summary.json with the IQM and 95%% CI")
     p.add_argument("--frames", type=int, default=None, help="total env frames (default: the difficulty's "
                    "iterations x 4096)")
-    p.add_argument("--out", default=None, help="run directory (default runs/<algo>_<env>_s<seed>)")
+    p.add_argument("--out", default=None, help="run directory (default runs/<algo>_<env>_s<seed>, with "
+                   "--seeds runs/<algo>_<env>_seeds<first>-<last>)")
     p.add_argument("--logger", choices=["csv", "tensorboard", "wandb"], default="csv")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--demos", default=None, help="demonstration dataset (default: generate and cache the "
@@ -145,7 +149,14 @@ def config_from_args(args):
             overrides["lr"] = FAST_LR_FACTOR * base.lr
         if overrides["frames"] is None and overrides["iterations"] is None:
             overrides["frames"] = base.iterations * base.frames_per_batch  # the paper's frame budget
-    out = Path(args.out or f"runs/{args.algo}_{args.env}_s{args.seed}")
+    seeds = getattr(args, "seeds", None)
+    if seeds:
+        if len(set(seeds)) != len(seeds):
+            raise InputError(f"--seeds must be distinct; got {seeds}")
+        args.seed = seeds[0]
+    default = (f"runs/{args.algo}_{args.env}_seeds{seeds[0]}-{seeds[-1]}" if seeds and len(seeds) > 1
+               else f"runs/{args.algo}_{args.env}_s{args.seed}")
+    out = Path(args.out or default)
     overrides["out"] = str(out)
     given = {k: v for k, v in overrides.items() if v is not None}  # None: the flag was not given
     if args.max_grad_norm == "none":
@@ -158,23 +169,37 @@ def cmd_train(args) -> int:
     from mixture.training.trainer import Trainer
 
     cfg, out = config_from_args(args)
-    if (out / "checkpoints" / "last.pt").exists() and not args.resume:
+    seeds = args.seeds if args.seeds and len(args.seeds) > 1 else None
+    ckpt = out / "checkpoints" / ("group.pt" if seeds else "last.pt")
+    if ckpt.exists() and not args.resume:
         raise InputError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-    trainer = Trainer(cfg, out, progress=not args.no_progress)
+    trainer = Trainer(cfg, out, seeds=seeds, progress=not args.no_progress)
     summary = trainer.run(resume=args.resume)
     expert = summary.get("expert_episode_len_mean")
     print(f"run: {out}")
-    print(f"frames={summary['frames']} env_steps_per_s={summary['env_steps_per_s'] or 0:.0f} "
-          f"train_time_s={summary['train_time_s']:.1f}")
-    line = (f"learned episode_len={summary['episode_len_mean']:.2f} ± {summary['episode_len_std']:.2f} "
-            f"success_rate={summary['success_rate']:.2f}")
+    if seeds:
+        print(f"seeds={' '.join(map(str, seeds))} frames={summary['frames']} (all seeds) "
+              f"env_steps_per_s={summary['env_steps_per_s'] or 0:.0f} "
+              f"train_time_s={summary['train_time_s']:.1f}")
+        lo, hi = summary["episode_len_mean_ci95"]
+        slo, shi = summary["success_rate_ci95"]
+        line = (f"learned episode_len IQM={summary['episode_len_mean_iqm']:.2f} [95% CI {lo:.2f}, {hi:.2f}] "
+                f"success_rate IQM={summary['success_rate_iqm']:.2f} [{slo:.2f}, {shi:.2f}]")
+        for s, v in zip(seeds, summary["episode_len_mean"]):
+            print(f"  seed {s}: episode_len={v:.2f}  ({out / f'seed_{s}'})")
+    else:
+        print(f"frames={summary['frames']} env_steps_per_s={summary['env_steps_per_s'] or 0:.0f} "
+              f"train_time_s={summary['train_time_s']:.1f}")
+        line = (f"learned episode_len={summary['episode_len_mean']:.2f} ± {summary['episode_len_std']:.2f} "
+                f"success_rate={summary['success_rate']:.2f}")
     if expert is not None:
         line += f" | expert episode_len={expert:.2f}"
     print(line)
     if args.plot:
         from mixture.training.plot import plot_runs
 
-        plot_runs([out], args.plot)
+        runs = [out / f"seed_{s}" for s in seeds] if seeds else [out]
+        plot_runs(runs, args.plot)
         print(f"curve: {args.plot}")
     return 0
 

@@ -221,8 +221,9 @@ class Trainer:
         self.S = S = len(self.seeds)
         self.out = Path(out)
         self.dirs = [self.out] if S == 1 else [self.out / f"seed_{s}" for s in self.seeds]
-        self.cfgs = [cfg] if S == 1 else [dataclasses.replace(cfg, seed=s, out=str(d))
-                                          for s, d in zip(self.seeds, self.dirs)]
+        self.cfgs = ([cfg if cfg.seed == self.seeds[0] else dataclasses.replace(cfg, seed=self.seeds[0])]
+                     if S == 1 else [dataclasses.replace(cfg, seed=s, out=str(d))
+                                     for s, d in zip(self.seeds, self.dirs)])
         self.cfg = self.cfgs[0]
         self.log = log
         self.progress = progress

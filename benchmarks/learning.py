@@ -2,11 +2,13 @@
 original's BC+DC, on the 5x5 presets.
 
     python benchmarks/learning.py [--envs pp-5x5 pcp-5x5 fc-5x5] [--seeds 0 1 2] [--frames 2048000] [--fast]
-                                  [--out runs/learning]
+                                  [--out runs/learning] [--group]
 
-Each (env, seed) is a full `mixture train` run into ``--out``; rerunning skips finished runs and resumes
-killed ones. Prints one row per env (IQM of the seeds' final evaluation, 100 episodes each) and a last JSON
-line. Target (issue 5): better than BC+DC everywhere and within 1.25x of the expert.
+Each (env, seed) is a full `mixture train` run into ``--out``; with ``--group`` each env's seeds are one
+`mixture train --seeds ...` run (trained together, vectorised; ``<out>/<algo>_<env>_seeds/seed_<k>``).
+Rerunning skips finished runs and resumes killed ones. Prints one row per env (IQM of the seeds' final
+evaluation, 100 episodes each) and a last JSON line. Target (issue 5): better than BC+DC everywhere and
+within 1.25x of the expert.
 """
 
 from __future__ import annotations
@@ -28,28 +30,36 @@ def main() -> None:
     p.add_argument("--algo", default="mixture")
     p.add_argument("--fast", action="store_true", help="use the --fast training profile")
     p.add_argument("--out", default="runs/learning")
+    p.add_argument("--group", action="store_true", help="train each env's seeds together (--seeds)")
     args = p.parse_args()
 
     from mixture.cli import main as cli
 
     rows, runs = [], []
     for env in args.envs:
-        finals = []
-        for seed in args.seeds:
-            run = Path(args.out) / f"{args.algo}_{env}_s{seed}"
-            runs.append(run)
-            summary = run / "summary.json"
-            done = summary.exists() and json.loads(summary.read_text())["frames"] >= args.frames
+        if args.group:
+            group = Path(args.out) / f"{args.algo}_{env}_seeds"
+            seed_runs = [group / f"seed_{seed}" for seed in args.seeds]
+            todo = [(group, ["--seeds", *map(str, args.seeds)], group / "checkpoints" / "group.pt")]
+        else:
+            seed_runs = [Path(args.out) / f"{args.algo}_{env}_s{seed}" for seed in args.seeds]
+            todo = [(run, ["--seed", str(seed)], run / "checkpoints" / "last.pt")
+                    for run, seed in zip(seed_runs, args.seeds)]
+        runs += seed_runs
+        for out, seed_args, ckpt in todo:
+            done = all((r / "summary.json").exists()
+                       and json.loads((r / "summary.json").read_text())["frames"] >= args.frames
+                       for r in (seed_runs if args.group else [out]))
             if not done:
-                argv = ["train", "--env", env, "--algo", args.algo, "--seed", str(seed), "--frames",
-                        str(args.frames), "--out", str(run), "--no-progress"]
-                if (run / "checkpoints" / "last.pt").exists():
+                argv = ["train", "--env", env, "--algo", args.algo, *seed_args, "--frames", str(args.frames),
+                        "--out", str(out), "--no-progress"]
+                if ckpt.exists():
                     argv.append("--resume")
                 if args.fast:
                     argv.append("--fast")
                 if cli(argv) != 0:
                     raise SystemExit(f"training failed: {' '.join(argv)}")
-            finals.append(json.loads(summary.read_text())["episode_len_mean"])
+        finals = [json.loads((r / "summary.json").read_text())["episode_len_mean"] for r in seed_runs]
         score = iqm(finals)
         expert, bcdc = EXPERT_REFERENCE.get(env), BC_DC_REFERENCE.get(env)
         rows.append({"env": env, "iqm_episode_len": score, "seeds": finals, "expert": expert, "bc_dc": bcdc,
@@ -62,7 +72,8 @@ def main() -> None:
     plot_runs(runs, Path(args.out) / "learning.png")
     print(f"# curves: {Path(args.out) / 'learning.png'}")
     print("# reproduce: python benchmarks/learning.py " + " ".join(sys.argv[1:]))
-    print(json.dumps({"benchmark": "learning", "frames": args.frames, "fast": args.fast, "rows": rows}))
+    print(json.dumps({"benchmark": "learning", "frames": args.frames, "fast": args.fast, "group": args.group,
+                      "rows": rows}))
 
 
 if __name__ == "__main__":

@@ -1,11 +1,16 @@
 """End-to-end training throughput of `mixture` on a preset, with the time breakdown.
 
     python benchmarks/train_throughput.py [--env fc-5x5] [--iterations 5] [--fast] [--threads T]
-                                          [--ppo-epochs E] [--num-envs N]
+                                          [--ppo-epochs E] [--num-envs N] [--seeds 1 2 4 8 --repeats 3]
 
 Runs the real trainer (paper hyper-parameters, or the ``--fast`` profile of ``mixture train --fast``) for a
 few iterations after one warm-up iteration and reports env-steps/s over the training iterations (collect +
 rewards + discriminator + PPO/BC/MIM; evaluation excluded) and where the time goes. Last line: JSON.
+
+``--seeds S1 S2 ...`` measures groups of S seeds trained together (``mixture train --seeds``): each group
+size runs in its own process (so its peak RSS is its own), interleaved with an S = 1 baseline in the same
+sitting, ``--repeats`` times; the table gives the median aggregate env-steps/s (all seeds' frames over the
+wall time), its ratio to the median S = 1 figure, and the peak RSS.
 """
 
 from __future__ import annotations
@@ -30,7 +35,13 @@ def main() -> None:
     p.add_argument("--width", type=int, default=None)
     p.add_argument("--ppo-epochs", type=int, default=None, help="override the profile's PPO epochs")
     p.add_argument("--num-envs", type=int, default=None, help="override the profile's parallel envs")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                   help="group sizes to compare with S = 1 (each in its own process, interleaved)")
+    p.add_argument("--repeats", type=int, default=3, help="with --seeds: measurements per group size")
+    p.add_argument("--group-size", type=int, default=1, help=argparse.SUPPRESS)  # one measurement
     args = p.parse_args()
+    if args.seeds:
+        return compare_groups(args)
 
     import dataclasses
 
@@ -55,7 +66,7 @@ def main() -> None:
     cfg = dataclasses.replace(cfg, checkpoint_every=10**6)
     torch.set_num_threads(cfg.threads)
     with tempfile.TemporaryDirectory() as tmp:
-        tr = Trainer(cfg, tmp)
+        tr = Trainer(cfg, tmp, seeds=list(range(args.group_size)) if args.group_size > 1 else None)
         tr.train_iteration()  # warm-up
         tr.timings = dict.fromkeys(tr.timings, 0.0)
         t0, f0 = time.perf_counter(), tr.frames
@@ -63,12 +74,13 @@ def main() -> None:
             tr.train_iteration()
             tr.iteration += 1
         wall = time.perf_counter() - t0
-    frames = tr.frames - f0
+    frames = (tr.frames - f0) * args.group_size
     t = tr.timings
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"# {args.algo} on {args.env}: {frames} frames in {wall:.2f} s, threads={cfg.threads}, "
           f"width={cfg.width}, envs={cfg.num_envs}, frames/iter={cfg.frames_per_batch}, "
-          f"segments/minibatch={cfg.segments_per_minibatch}, PPO epochs={cfg.ppo_epochs}"
+          f"segments/minibatch={cfg.segments_per_minibatch}, PPO epochs={cfg.ppo_epochs}, "
+          f"seeds={args.group_size}"
           f"{' (fast profile)' if args.fast else ''}")
     print(f"{'env-steps/s':>12} {'collect s':>10} {'discr. s':>9} {'PPO+BC+MIM s':>13} {'peak RSS MiB':>13}")
     print(f"{frames / wall:>12,.0f} {t['collect']:>10.2f} {t['discriminator']:>9.2f} {t['policy']:>13.2f} "
@@ -77,7 +89,43 @@ def main() -> None:
     print(json.dumps({"benchmark": "train_throughput", "env": args.env, "algo": args.algo, "fast": args.fast,
                       "threads": cfg.threads, "frames": frames, "seconds": wall,
                       "env_steps_per_s": frames / wall, "breakdown_s": t, "peak_rss_mib": rss,
-                      "width": cfg.width, "ppo_epochs": cfg.ppo_epochs}))
+                      "width": cfg.width, "ppo_epochs": cfg.ppo_epochs, "seeds": args.group_size}))
+
+
+def compare_groups(args) -> None:
+    """Each group size in ``args.seeds`` against S = 1, interleaved, ``args.repeats`` times (subprocesses)."""
+    import statistics
+    import subprocess
+
+    base = [a for a in sys.argv[1:]]
+    i = base.index("--seeds")
+    j = i + 1
+    while j < len(base) and not base[j].startswith("--"):
+        j += 1
+    base = base[:i] + base[j:]
+    if "--repeats" in base:
+        k = base.index("--repeats")
+        base = base[:k] + base[k + 2:]
+    sizes = sorted(set(args.seeds) - {1})
+    runs: dict[int, list[dict]] = {1: [], **{s: [] for s in sizes}}
+    for r in range(args.repeats):
+        for size in sizes:
+            for s in (1, size):
+                out = subprocess.run([sys.executable, __file__, *base, "--group-size", str(s)],
+                                     capture_output=True, text=True, check=True).stdout
+                runs[s].append(json.loads(out.strip().splitlines()[-1]))
+                rate = runs[s][-1]["env_steps_per_s"]
+                print(f"# repeat {r + 1} S={s}: {rate:,.0f} env-steps/s", flush=True)
+    med = {s: statistics.median(x["env_steps_per_s"] for x in v) for s, v in runs.items()}
+    rss = {s: max(x["peak_rss_mib"] for x in v) for s, v in runs.items()}
+    print(f"# {args.env} {'--fast' if args.fast else 'paper profile'}, medians of {args.repeats}")
+    print(f"{'S':>3} {'aggregate env-steps/s':>22} {'x S=1':>6} {'peak RSS MiB':>13}")
+    for s in sorted(runs):
+        print(f"{s:>3} {med[s]:>22,.0f} {med[s] / med[1]:>6.2f} {rss[s]:>13.0f}")
+    print("# reproduce: python benchmarks/train_throughput.py " + " ".join(sys.argv[1:]))
+    print(json.dumps({"benchmark": "train_throughput_seeds", "env": args.env, "fast": args.fast,
+                      "repeats": args.repeats, "median_env_steps_per_s": med, "peak_rss_mib": rss,
+                      "speedup": {s: med[s] / med[1] for s in med}}))
 
 
 if __name__ == "__main__":

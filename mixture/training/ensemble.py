@@ -25,8 +25,20 @@ from collections.abc import Callable, Sequence
 import torch
 from tensordict import TensorDict
 from torch import nn
+from torch.func import functional_call
 
 from mixture.modules.noise import seed_streams
+
+
+class _Caller(nn.Module):
+    """``forward(fn, *args) = fn(template, *args)``: ``functional_call`` can run any method of it."""
+
+    def __init__(self, template: nn.Module):
+        super().__init__()
+        self.m = template
+
+    def forward(self, fn, *args):
+        return fn(self.m, *args)
 
 
 class SeedEnsemble:
@@ -49,6 +61,13 @@ class SeedEnsemble:
         self.params = TensorDict.from_modules(*members, as_module=True)
         self.template = copy.deepcopy(members[0])
         self._names = [name for name, _ in self.template.named_parameters()]
+        self._caller = _Caller(self.template)
+        # the stacked tensors by module path ("m." + the template's names), the same objects as in ``params``
+        # The stack holds a module shared by several losses (the policy in PPO, BC and MIM) once per path;
+        # the template's own names (its first path) are the ones used: by calls, optimisers and checks.
+        t = self.template
+        unique = [n for n, _ in t.named_parameters()] + [n for n, _ in t.named_buffers()]
+        self._flat = {"m." + n: self.params.get(tuple(n.split("."))) for n in unique}
 
     # ------------------------------------------------------------------ calls
     def vmap(self, fn: Callable, *args, in_dims=0, generators: Sequence[torch.Generator] | None = None):
@@ -56,20 +75,26 @@ class SeedEnsemble:
 
         ``args`` are batched on dim 0 (``in_dims`` as ``torch.vmap``'s, one per arg). With ``generators``
         (one per seed) the modules' random draws come from them (mixture.modules.noise)."""
-        template = self.template
+        caller = self._caller
 
         def call(p, *a):
-            with p.to_module(template):
-                return fn(template, *a)
+            # functional_call swaps the per-seed tensors in and out (~4x cheaper than TensorDict.to_module);
+            # the names are one per tensor already, and tying would swap a shared module's tensor once per
+            # alias and restore a vmapped one
+            return functional_call(caller, p, (fn, *a), tie_weights=False)
 
         dims = (0, *(in_dims if isinstance(in_dims, tuple) else (in_dims,) * len(args)))
         mapped = torch.vmap(call, in_dims=dims, randomness="different")
         if generators is None:
-            return mapped(self.params, *args)
+            return mapped(self._flat, *args)
         if len(generators) != self.size:
             raise ValueError(f"generators: {len(generators)} for a group of {self.size} seeds")
         with seed_streams(generators):
-            return mapped(self.params, *args)
+            return mapped(self._flat, *args)
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        """The stacked parameters and buffers ``[S, ...]`` by the template's (deduplicated) names."""
+        return {n[2:]: v for n, v in self._flat.items()}
 
     # ------------------------------------------------------------------ parameters
     def parameters(self, names: Sequence[str] | None = None) -> list[nn.Parameter]:

@@ -419,8 +419,7 @@ class Trainer:
         if self.ensemble is None:
             named = [(n, p.unsqueeze(0)) for n, p in self.loss.named_parameters()]
         else:
-            named = [(".".join(k), v) for k, v in self.ensemble.params.items(True, True)
-                     if isinstance(v, torch.nn.Parameter)]
+            named = [(n, v) for n, v in self.ensemble.tensors().items() if isinstance(v, torch.nn.Parameter)]
         for k in range(self.S):
             bad = [n for n, p in named if not torch.isfinite(p[k]).all()]
             if bad:

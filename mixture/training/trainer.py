@@ -31,6 +31,7 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from mixture.algorithms import get_algorithm
+from mixture.data.replay import ReplaySampler
 from mixture.envs.episodes import first_episodes
 from mixture.envs.presets import PAPER_COMM_SIZE, resolve
 from mixture.errors import InputError
@@ -61,45 +62,6 @@ EVAL_SEED_OFFSET = 1_000_003
 
 class NonFiniteLossError(RuntimeError):
     """A loss, a gradient or a weight became NaN / inf; the run stops and keeps its last good checkpoint."""
-
-
-class IndexSampler:
-    """Indices without replacement from a shuffled pool, reshuffled when exhausted; the pointer persists
-    across iterations (the original's expert sampling, docs/original.md#discriminator-training).
-
-    A draw of ``k <= n`` indices never repeats one (when fewer than ``k`` remain in the pool, the pool is
-    reshuffled first, as the original). A draw of ``k > n`` (a dataset smaller than one batch) is
-    ``k // n`` whole fresh permutations followed by a ``k % n`` draw from the pool: every index appears
-    ``k // n`` or ``k // n + 1`` times.
-    """
-
-    def __init__(self, n: int, generator: torch.Generator):
-        if n < 1:
-            raise InputError(f"IndexSampler needs a non-empty pool; got n={n}")
-        self.n, self.gen = n, generator
-        self.perm = torch.randperm(n, generator=generator)
-        self.pos = 0
-
-    def next(self, k: int) -> torch.Tensor:
-        if k > self.n:
-            passes = [torch.randperm(self.n, generator=self.gen) for _ in range(k // self.n)]
-            return torch.cat([*passes, self.next(k % self.n)])
-        if self.pos + k > self.n:
-            self.perm = torch.randperm(self.n, generator=self.gen)
-            self.pos = 0
-        out = self.perm[self.pos : self.pos + k]
-        self.pos += k
-        return out
-
-    def next_many(self, k: int, n: int) -> torch.Tensor:
-        """``n`` successive :meth:`next` draws of ``k`` concatenated, ``[n * k]`` (one gather per update)."""
-        return torch.cat([self.next(k) for _ in range(n)]) if n else torch.zeros(0, dtype=torch.long)
-
-    def state_dict(self) -> dict:
-        return {"perm": self.perm.clone(), "pos": self.pos}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.perm, self.pos = state["perm"].clone(), int(state["pos"])
 
 
 def env_overrides(cfg: TrainConfig) -> dict:
@@ -328,13 +290,17 @@ class Trainer:
         """Each seed's generator, the demo transitions / segments and each seed's persistent samplers."""
         cfg = self.cfg
         self.gens = [torch.Generator().manual_seed(s) for s in self.seeds]
-        self.disc_samplers = self.bc_samplers = [None] * self.S
+        self.disc_samplers, self.bc_samplers = [None] * self.S, [None] * self.S
         if self.demos is not None:
             from mixture.data.segments import split_segments
             self.demo_flat = self.demos.select(*self._disc_keys()) if self.disc is not None else None
             self.demo_segments = split_segments(self.demos, cfg.segment_len)
-            self.disc_samplers = [IndexSampler(self.demos.shape[0], g) for g in self.gens]
-            self.bc_samplers = [IndexSampler(self.demo_segments.shape[0], g) for g in self.gens]
+            if self.disc is not None:
+                bs = min(cfg.discriminator_batch, self.demo_flat.shape[0])
+                self.disc_samplers = [ReplaySampler(self.demo_flat, g, bs) for g in self.gens]
+            mb = min(cfg.segments_per_minibatch, self.demo_segments.shape[0])
+            self.bc_samplers = [ReplaySampler(self.demo_segments, g, mb) for g in self.gens]
+        self._rollout_samplers: dict[str, list[ReplaySampler]] = {}  # made at the first update
 
     disc_sampler = property(lambda self: self.disc_samplers[0])
     bc_sampler = property(lambda self: self.bc_samplers[0])
@@ -380,6 +346,19 @@ class Trainer:
     def _stack(self, parts: list) -> TensorDictBase:
         """One TensorDict per seed, stacked ``[S, ...]``."""
         return parts[0].unsqueeze(0) if self.S == 1 else torch.stack(parts)
+
+    def _rollout_pools(self, name: str, items: TensorDictBase, batch_size: int) -> list[ReplaySampler]:
+        """Each seed's replay buffer of this update's rollout ``items`` (``[S, N, ...]``), refilled: a fresh
+        permutation of seed ``k``'s items from its generator."""
+        pools = self._rollout_samplers.get(name)
+        if pools is None or pools[0].n != items.shape[1]:
+            size = min(batch_size, items.shape[1])
+            pools = [ReplaySampler(items[k], g, size) for k, g in enumerate(self.gens)]
+            self._rollout_samplers[name] = pools
+            return pools
+        for k, pool in enumerate(pools):
+            pool.fill(items[k])
+        return pools
 
     def _check(self, out: TensorDictBase, where: str) -> None:
         """``out`` ``[S]``: refuse a non-finite ``loss_*`` (naming the seed in a group)."""
@@ -453,11 +432,11 @@ class Trainer:
         flat = data.select(*self._disc_keys()).reshape(self.S, -1)
         bs = c.discriminator_batch
         n = flat.shape[1] // bs
-        perms = [torch.randperm(flat.shape[1], generator=g) for g in self.gens]
         stats: dict = {}
         # One gather for the whole update, then slices (as in ``_update_policy``; same samples, same order).
-        policy = self._stack([flat[k][perms[k][: n * bs]] for k in range(self.S)])
-        expert = self._stack([self.demo_flat[self.disc_samplers[k].next_many(bs, n)] for k in range(self.S)])
+        pools = self._rollout_pools("discriminator", flat, bs)
+        policy = self._stack([pool.sample(bs, n) for pool in pools])
+        expert = self._stack([s.sample(bs, n) for s in self.disc_samplers])
         for i in range(n):
             pol, exp = policy[:, i * bs : (i + 1) * bs], expert[:, i * bs : (i + 1) * bs]
             out = self._call(lambda m, a, b: self.disc_loss(a, b), pol, exp)
@@ -480,16 +459,15 @@ class Trainer:
             with torch.no_grad():  # recomputed every epoch with the current critic
                 data = self._call(lambda m, d: m.compute_advantage(d), data)
             segs = data.exclude("next").reshape(S, E, T // L, L).reshape(S, -1, L)
-            perms = [torch.randperm(segs.shape[1], generator=g) for g in self.gens]
             n = segs.shape[1] // mb
             # One gather per epoch, then a slice (views) per minibatch: indexing the ~30-key segment and
             # ~40-key demo TensorDicts per minibatch cost ~1 ms of an 8-segment step. Same samples in the
-            # same order (nothing else draws from a seed's generator inside the loop).
-            shuffled = self._stack([segs[k][perms[k][: n * mb]] for k in range(self.S)])
+            # same order as a buffer.sample() per minibatch (nothing else draws from a seed's generator
+            # inside the loop).
+            shuffled = self._stack([pool.sample(mb, n) for pool in self._rollout_pools("policy", segs, mb)])
             experts = None
             if c.bc == "online" and self.demos is not None:
-                experts = self._stack([self.demo_segments[self.bc_samplers[k].next_many(mb, n)]
-                                       for k in range(self.S)])
+                experts = self._stack([s.sample(mb, n) for s in self.bc_samplers])
             for i in range(n):
                 batch = shuffled[:, i * mb : (i + 1) * mb]
                 if experts is None:
@@ -511,7 +489,7 @@ class Trainer:
         n = max(1, self.demo_segments.shape[0] // mb)
         total = torch.zeros(self.S, dtype=torch.float64)
         for _ in range(n):
-            batch = self._stack([self.demo_segments[self.bc_samplers[k].next(mb)] for k in range(self.S)])
+            batch = self._stack([s.sample(mb) for s in self.bc_samplers])
             out = self._call(lambda m, b: self.bc_loss(b), batch)
             self._check(out, "behaviour cloning")
             self._step(out["loss_bc"], "behaviour cloning")
@@ -571,8 +549,9 @@ class Trainer:
             d = self.disc_optim.state_dict()
             state["disc_optim"] = d if solo else slice_optimizer_state(d, k)
         if self.demos is not None:
-            state["samplers"] = {"disc": self.disc_samplers[k].state_dict(),
-                                 "bc": self.bc_samplers[k].state_dict()}
+            state["samplers"] = {"bc": self.bc_samplers[k].state_dict()}
+            if self.disc_samplers[k] is not None:
+                state["samplers"]["disc"] = self.disc_samplers[k].state_dict()
         if not solo:
             state["group"] = {"dir": str(self.out), "seeds": list(self.seeds)}
         elif self.collector is not None:
@@ -633,7 +612,8 @@ class Trainer:
                 for name, value in m["normalizer"].items():
                     self.normalizers[k]._buffers[name] = value.clone()
             if self.demos is not None:
-                self.disc_samplers[k].load_state_dict(m["samplers"]["disc"])
+                if self.disc_samplers[k] is not None:
+                    self.disc_samplers[k].load_state_dict(m["samplers"]["disc"])
                 self.bc_samplers[k].load_state_dict(m["samplers"]["bc"])
             self.gens[k].set_state(m["gen"])
         if self.collector is not None:

@@ -14,7 +14,7 @@ from mixture.data import DatasetError, generate_demos
 from mixture.data.segments import split_segments
 from mixture.objectives import BCLoss
 from mixture.training.config import make_config
-from mixture.training.trainer import IndexSampler, NonFiniteLossError, Trainer
+from mixture.training.trainer import NonFiniteLossError, Trainer
 
 
 def _segments(tr: Trainer):
@@ -151,19 +151,6 @@ def test_a_demo_set_without_metadata_is_still_checked(tmp_path):
     other = generate_demos("pp-10x10", 200, seed=0).clone()
     with pytest.raises(DatasetError, match="predator/observation"):
         Trainer(cfg, tmp_path / "other", demos=other)
-
-
-def test_index_sampler_never_repeats_within_a_pool_and_covers_small_pools_evenly():
-    gen = torch.Generator().manual_seed(0)
-    s = IndexSampler(10, gen)
-    first = torch.cat([s.next(3) for _ in range(3)])
-    assert first.unique().numel() == 9  # three draws of a pass: no repeat
-    big = s.next(25)  # a pool smaller than the draw: whole passes, then the remainder
-    counts = torch.bincount(big, minlength=10)
-    assert set(counts.tolist()) <= {2, 3} and counts.sum() == 25
-    assert sorted(big[:10].tolist()) == list(range(10))
-    with pytest.raises(ValueError, match="non-empty"):
-        IndexSampler(0, gen)
 
 
 def test_config_none_overrides_are_literal():

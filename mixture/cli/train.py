@@ -85,7 +85,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_train)
 
     e = sub.add_parser("eval", help="evaluate runs' best checkpoints in steps-to-finish (IQM across runs)")
-    e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
+    e.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run directories (a --seeds group's "
+                   "directory stands for its seeds)")
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--checkpoint", choices=["best", "last"], default="best")
     e.add_argument("--greedy", action="store_true")
@@ -213,7 +214,7 @@ def cmd_eval(args) -> int:
     from mixture.training.trainer import env_overrides, load_run
 
     means = []
-    for run_dir in args.run_dirs:
+    for run_dir in expand_groups(args.run_dirs):
         cfg, policy, state = load_run(run_dir, args.checkpoint)
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(args.seed)
@@ -231,9 +232,19 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def expand_groups(run_dirs) -> list[Path]:
+    """Run directories, a group's (``mixture train --seeds``: ``DIR/seed_<k>``) expanded to its seeds."""
+    out = []
+    for d in map(Path, run_dirs):
+        seeds = sorted(d.glob("seed_*"), key=lambda p: int(p.name[5:]) if p.name[5:].isdigit() else 0)
+        group = not (d / "config.json").exists() and (d / "checkpoints" / "group.pt").exists()
+        out += seeds if group else [d]
+    return out
+
+
 def cmd_plot(args) -> int:
     from mixture.training.plot import plot_runs
 
-    plot_runs(args.run_dirs, args.out)
+    plot_runs(expand_groups(args.run_dirs), args.out)
     print(f"wrote {args.out}")
     return 0

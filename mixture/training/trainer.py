@@ -11,9 +11,15 @@ Per iteration::
         L = L_PPO + lambda_BC * L_BC + lambda_MIM * L_MIM, one Adam over everything but D, clip 5.0
 
 ``bc-dc`` (and ``--bc offline``) runs epochs of BC over the demo segments instead of (before) PPO.
-Everything random draws from torch's global RNG (seeded) or the trainer's own generator, and both are in
-the checkpoint together with the env's state and the collector's carrier, so a resumed run continues
-exactly where the killed one stopped.
+Policy and expert samples come from TorchRL replay buffers drawn without replacement
+(mixture.data.replay). Everything random draws from torch's global RNG (seeded) or the trainer's own
+generator, and both are in the checkpoint together with the env's state and the collector's carrier, so a
+resumed run continues exactly where the killed one stopped.
+
+With ``seeds=[...]`` the trainer runs S seeds at once: batches carry a leading seed dimension
+(``[S, num_envs, T]``), every module call is one ``torch.vmap`` over the seeds' stacked parameters
+(mixture.training.ensemble), and each seed keeps its own generators, samplers, normaliser and run
+directory; a solo run is ``S = 1`` of the same code (its calls are not vmapped).
 """
 
 from __future__ import annotations

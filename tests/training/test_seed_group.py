@@ -150,6 +150,10 @@ def test_cli_trains_seeds_and_each_seed_evaluates(tmp_path, capsys):
     assert "pass --resume" in capsys.readouterr().err
     assert main(["eval", str(out / "seed_1"), "--episodes", "4"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == 4
+    assert main(["eval", str(out), "--episodes", "4"]) == 0  # the group's directory: each seed, then the IQM
+    lines = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    assert [r["run"] for r in lines[:2]] == [str(out / "seed_0"), str(out / "seed_1")]
+    assert lines[2]["runs"] == 2
     assert main(["train", "--env", "pp-5x5", "--seeds", "1", "1", "--out", str(tmp_path / "x")]) == 2
     assert "--seeds must be distinct" in capsys.readouterr().err
 

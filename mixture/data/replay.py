@@ -16,6 +16,8 @@ the cost: a ``sample()`` per 8-segment minibatch cost ~0.5 ms, ~2-5 % of a paper
 
 from __future__ import annotations
 
+import logging
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -49,7 +51,13 @@ class ReplaySampler:
         if data.shape[0] != self.n:
             raise InputError(f"ReplaySampler.fill: {data.shape[0]} items for a buffer of {self.n}")
         self.buffer.empty()
-        self.buffer.extend(data)
+        logger = logging.getLogger("torchrl")  # its storage logs one INFO line per buffer made: not for users
+        level = logger.level
+        logger.setLevel(max(level, logging.WARNING))
+        try:
+            self.buffer.extend(data)
+        finally:
+            logger.setLevel(level)
         self._reshuffle()
 
     def _reshuffle(self) -> None:

@@ -353,6 +353,20 @@ class Trainer:
         """One TensorDict per seed, stacked ``[S, ...]``."""
         return parts[0].unsqueeze(0) if self.S == 1 else torch.stack(parts)
 
+    # A minibatch loop runs many small calls: a solo run's minibatch sources stay without the seed dimension
+    # (``_sources``), are sliced with ``_mb`` and called with ``_call_mb``, so a step pays no extra indexing.
+    def _sources(self, parts: list) -> TensorDictBase:
+        return parts[0] if self.S == 1 else torch.stack(parts)
+
+    def _mb(self, td: TensorDictBase, a: int, b: int) -> TensorDictBase:
+        return td[a:b] if self.S == 1 else td[:, a:b]
+
+    def _call_mb(self, fn, *args) -> TensorDictBase:
+        """:meth:`_call` on :meth:`_mb` slices: ``[S]`` results."""
+        if self.ensemble is None:
+            return fn(self.loss, *args).unsqueeze(0)
+        return self.ensemble.vmap(fn, *args, generators=self.rngs)
+
     def _rollout_pools(self, name: str, items: TensorDictBase, batch_size: int) -> list[ReplaySampler]:
         """Each seed's replay buffer of this update's rollout ``items`` (``[S, N, ...]``), refilled: a fresh
         permutation of seed ``k``'s items from its generator."""
@@ -367,10 +381,12 @@ class Trainer:
         return pools
 
     def _check(self, out: TensorDictBase, where: str) -> None:
-        """``out`` ``[S]``: refuse a non-finite ``loss_*`` (naming the seed in a group)."""
+        """``out`` ``[S]``: refuse a non-finite ``loss_*`` (naming the seed in a group); one host sync."""
+        keys = [key for key in out.keys() if key.startswith("loss_")]
+        if not keys or bool(torch.isfinite(torch.stack([out.get(key) for key in keys])).all()):
+            return
         for k in range(self.S):
-            bad = [key for key, v in out.items()
-                   if key.startswith("loss_") and not torch.isfinite(v[k]).all()]
+            bad = [key for key in keys if not torch.isfinite(out.get(key)[k]).all()]
             if bad:
                 raise self._nonfinite(", ".join(bad), where, k)
 
@@ -413,9 +429,17 @@ class Trainer:
 
     @staticmethod
     def _accumulate(stats: dict, out: TensorDictBase, divisor: int = 1) -> None:
-        """``stats[key] += mean(out[key]) / divisor`` per seed, in float64 (a solo run's Python floats)."""
-        for key, v in out.items():
-            v = v.detach().reshape(v.shape[0], -1).mean(1).double() / divisor  # [S]
+        """``stats[key] += mean(out[key]) / divisor`` per seed, in float64 (a solo run's Python floats); the
+        per-seed scalars of all keys in one stacked op."""
+        keys = list(out.keys())
+        values = [out.get(key).detach() for key in keys]
+        if all(v.dim() == 1 for v in values):  # [S] scalars: the usual case
+            stacked = torch.stack(values).double() / divisor  # [K, S]
+            for key, v in zip(keys, stacked.unbind(0)):
+                stats[key] = stats[key] + v if key in stats else v
+            return
+        for key, v in zip(keys, values):
+            v = v.reshape(v.shape[0], -1).mean(1).double() / divisor  # [S]
             stats[key] = stats[key] + v if key in stats else v
 
     # ------------------------------------------------------------------ updates
@@ -441,11 +465,11 @@ class Trainer:
         stats: dict = {}
         # One gather for the whole update, then slices (as in ``_update_policy``; same samples, same order).
         pools = self._rollout_pools("discriminator", flat, bs)
-        policy = self._stack([pool.sample(bs, n) for pool in pools])
-        expert = self._stack([s.sample(bs, n) for s in self.disc_samplers])
+        policy = self._sources([pool.sample(bs, n) for pool in pools])
+        expert = self._sources([s.sample(bs, n) for s in self.disc_samplers])
         for i in range(n):
-            pol, exp = policy[:, i * bs : (i + 1) * bs], expert[:, i * bs : (i + 1) * bs]
-            out = self._call(lambda m, a, b: self.disc_loss(a, b), pol, exp)
+            pol, exp = self._mb(policy, i * bs, (i + 1) * bs), self._mb(expert, i * bs, (i + 1) * bs)
+            out = self._call_mb(lambda m, a, b: self.disc_loss(a, b), pol, exp)
             self._check(out, "discriminator")
             self.disc_optim.zero_grad(set_to_none=True)
             out["loss_discriminator"].sum().backward()
@@ -470,16 +494,17 @@ class Trainer:
             # ~40-key demo TensorDicts per minibatch cost ~1 ms of an 8-segment step. Same samples in the
             # same order as a buffer.sample() per minibatch (nothing else draws from a seed's generator
             # inside the loop).
-            shuffled = self._stack([pool.sample(mb, n) for pool in self._rollout_pools("policy", segs, mb)])
+            shuffled = self._sources([pool.sample(mb, n) for pool in self._rollout_pools("policy", segs, mb)])
             experts = None
             if c.bc == "online" and self.demos is not None:
-                experts = self._stack([s.sample(mb, n) for s in self.bc_samplers])
+                experts = self._sources([s.sample(mb, n) for s in self.bc_samplers])
             for i in range(n):
-                batch = shuffled[:, i * mb : (i + 1) * mb]
+                batch = self._mb(shuffled, i * mb, (i + 1) * mb)
                 if experts is None:
-                    out = self._call(lambda m, b: m(b, expert=None), batch)
+                    out = self._call_mb(lambda m, b: m(b, expert=None), batch)
                 else:
-                    out = self._call(lambda m, b, e: m(b, expert=e), batch, experts[:, i * mb : (i + 1) * mb])
+                    expert = self._mb(experts, i * mb, (i + 1) * mb)
+                    out = self._call_mb(lambda m, b, e: m(b, expert=e), batch, expert)
                 self._check(out, "policy update")
                 total = sum(v for key, v in out.items() if key.startswith("loss_")
                             and key != "loss_discriminator")
@@ -495,8 +520,8 @@ class Trainer:
         n = max(1, self.demo_segments.shape[0] // mb)
         total = torch.zeros(self.S, dtype=torch.float64)
         for _ in range(n):
-            batch = self._stack([s.sample(mb) for s in self.bc_samplers])
-            out = self._call(lambda m, b: self.bc_loss(b), batch)
+            batch = self._sources([s.sample(mb) for s in self.bc_samplers])
+            out = self._call_mb(lambda m, b: self.bc_loss(b), batch)
             self._check(out, "behaviour cloning")
             self._step(out["loss_bc"], "behaviour cloning")
             total += out["loss_bc"].detach().double()

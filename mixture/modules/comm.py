@@ -22,8 +22,9 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from mixture.errors import InputError
+from mixture.modules.noise import in_vmap
 from mixture.modules.shuffle import ClassGather
-from mixture.modules.spec import AgentGroups, in_vmap
+from mixture.modules.spec import AgentGroups
 
 
 class _CommBase(TensorDictModuleBase):
@@ -94,7 +95,7 @@ class AttentionComm(_CommBase):
 def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """``softmax(q kᵀ / √d) v`` over ``[..., N, d]``: ``scaled_dot_product_attention``, or written out
     inside ``torch.vmap`` (a group of seeds), where SDPA has no batching rule and would loop per seed."""
-    if in_vmap(q):
+    if in_vmap():
         w = torch.softmax(q @ (k.transpose(-1, -2) * q.shape[-1] ** -0.5), -1)
         return w @ v
     return nn.functional.scaled_dot_product_attention(q, k, v)

@@ -16,6 +16,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from mixture.errors import InputError
+from mixture.modules.noise import in_vmap
 
 
 @dataclass(frozen=True)
@@ -124,16 +125,11 @@ def check_tensor(
         raise TypeError(f"{what}: {key!r} must be floating point, got {value.dtype}")
     if dtype_float is False and value.is_floating_point():
         raise TypeError(f"{what}: {key!r} must hold integer indices, got {value.dtype}")
-    if finite and value.is_floating_point() and not in_vmap(value) and not bool(torch.isfinite(value).all()):
+    # Inside torch.vmap (a group of seeds) a tensor's contents cannot be read on the host: the value checks
+    # are skipped there; the group trainer feeds env and dataset tensors checked where they were made.
+    if finite and value.is_floating_point() and not in_vmap() and not bool(torch.isfinite(value).all()):
         raise InputError(f"{what}: {key!r} contains NaN or infinite values")
     return value
-
-
-def in_vmap(value: torch.Tensor) -> bool:
-    """Whether ``value`` is batched by ``torch.vmap`` (a group of seeds, mixture.training.ensemble): value
-    checks that read a tensor's contents on the host cannot run there and are skipped; the group trainer
-    feeds env and dataset tensors that were checked where they were made."""
-    return torch._C._functorch.is_batchedtensor(value)
 
 
 def check_index(
@@ -141,7 +137,7 @@ def check_index(
 ) -> torch.Tensor:
     """Read an integer action / message ``[*B, n_agents]`` and check its range."""
     value = check_tensor(td, key, (n_agents,), what=what, dtype_float=False)
-    if value.numel() and not in_vmap(value) and (int(value.min()) < 0 or int(value.max()) >= n_values):
+    if value.numel() and not in_vmap() and (int(value.min()) < 0 or int(value.max()) >= n_values):
         raise InputError(
             f"{what}: {key!r} holds values outside [0, {n_values - 1}] "
             f"(min {int(value.min())}, max {int(value.max())})"

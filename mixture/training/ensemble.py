@@ -130,12 +130,6 @@ class SeedEnsemble:
         self.template.load_state_dict(state)
         self.params[k].update_(TensorDict.from_module(self.template))
 
-    def member(self, k: int) -> nn.Module:
-        """A standalone copy of seed ``k``'s module (e.g. to evaluate one seed)."""
-        module = copy.deepcopy(self.template)
-        module.load_state_dict(self.member_state_dict(k))
-        return module
-
 
 def parameter_names(module: nn.Module, params: Sequence[nn.Parameter]) -> list[str]:
     """The names in ``module`` of ``params`` (e.g. ``loss.policy_parameters()``), in their order."""

@@ -258,13 +258,13 @@ class Trainer:
         solo run's initialisation), stacks them (``self.ensemble``) and gives each seed a generator holding
         the global RNG state its solo run has from there on (``self.rngs``)."""
         cfg = self.cfg
-        members, self.rngs = [], None
+        members, rngs = [], []
         for s in self.seeds:
             torch.manual_seed(s)  # the modules' initialisation draws from it, in this order
             members.append(self._make_loss())
-            if self.S > 1:
-                self.rngs = (self.rngs or []) + [torch.Generator().manual_seed(0)]
-                self.rngs[-1].set_state(torch.get_rng_state())
+            rngs.append(torch.Generator())
+            rngs[-1].set_state(torch.get_rng_state())  # where the solo run's global RNG stands now
+        self.rngs = rngs if self.S > 1 else None  # a solo run keeps drawing from the global RNG
         self.ensemble = SeedEnsemble(members) if self.S > 1 else None
         self.loss = members[0] if self.S == 1 else self.ensemble.template
         self.policy, self.critic = self.loss.policy, self.loss.critic

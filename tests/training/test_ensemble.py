@@ -7,7 +7,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from trainopts import TINY
+from trainopts import TINY, rollout_segments
 
 from mixture.modules.noise import uniform
 from mixture.training.config import make_config
@@ -33,13 +33,7 @@ def group(tmp_path_factory):
     for s in SEEDS:
         cfg = make_config("fc-5x5", "mixture", seed=s, **(TINY | {"frames_per_batch": 256, "width": 16}))
         tr = Trainer(cfg, tmp_path_factory.mktemp(f"s{s}"))
-        data = tr.collector.rollout().unsqueeze(0)  # the trainer's [S, E, T] layout, one seed
-        tr._rewards(data)
-        data = data[0]
-        with torch.no_grad():
-            tr.loss.compute_advantage(data)
-        E, T = data.shape
-        segs = data.exclude("next").reshape(E, T // 8, 8).reshape(-1, 8)
+        segs = rollout_segments(tr)
         trainers.append(tr)
         batches.append((segs[:4], tr.demo_segments[:4]))
     return trainers, batches

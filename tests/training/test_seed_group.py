@@ -8,7 +8,7 @@ import json
 import pytest
 import torch
 from torchrl.objectives.value.functional import generalized_advantage_estimate
-from trainopts import TINY
+from trainopts import TINY, kill_after
 
 from mixture.algorithms import list_algorithms
 from mixture.cli import main
@@ -95,14 +95,7 @@ def test_a_killed_group_resumes_exactly(tmp_path, monkeypatch):
     cfg = make_config("fc-5x5", "mixture", seed=0, **(SMALL | {"iterations": 4}))
     Trainer(cfg, tmp_path / "full", seeds=[1, 2]).run()
     killed = Trainer(cfg, tmp_path / "killed", seeds=[1, 2])
-    original = killed.train_iteration
-
-    def dies_on_third():
-        if killed.iteration == 2:
-            raise KeyboardInterrupt  # killed mid-iteration 3, after iteration 2's checkpoint
-        return original()
-
-    monkeypatch.setattr(killed, "train_iteration", dies_on_third)
+    kill_after(killed, monkeypatch, 2)  # killed mid-iteration 3, after iteration 2's checkpoint
     with pytest.raises(KeyboardInterrupt):
         killed.run()
     Trainer(cfg, tmp_path / "killed", seeds=[1, 2]).run(resume=True)

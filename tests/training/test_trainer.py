@@ -5,7 +5,7 @@ import json
 
 import pytest
 import torch
-from trainopts import TINY
+from trainopts import TINY, kill_after
 
 from mixture.algorithms import list_algorithms
 from mixture.cli import main
@@ -53,14 +53,7 @@ def test_resume_after_a_kill_matches_an_uninterrupted_run(tmp_path, monkeypatch)
     Trainer(cfg, tmp_path / "full").run()
 
     killed = Trainer(cfg, tmp_path / "killed")
-    original = killed.train_iteration
-
-    def dies_on_third():
-        if killed.iteration == 2:
-            raise KeyboardInterrupt  # killed mid-iteration 3, after iteration 2's checkpoint
-        return original()
-
-    monkeypatch.setattr(killed, "train_iteration", dies_on_third)
+    kill_after(killed, monkeypatch, 2)  # killed mid-iteration 3, after iteration 2's checkpoint
     with pytest.raises(KeyboardInterrupt):
         killed.run()
     assert [r["iteration"] for r in read_metrics(tmp_path / "killed" / "metrics.csv")] == [0, 1, 2]

@@ -8,25 +8,13 @@ import dataclasses
 
 import pytest
 import torch
-from trainopts import TINY
+from trainopts import TINY, rollout_segments
 
 from mixture.data import DatasetError, generate_demos
 from mixture.data.segments import split_segments
 from mixture.objectives import BCLoss
 from mixture.training.config import make_config
 from mixture.training.trainer import NonFiniteLossError, Trainer
-
-
-def _segments(tr: Trainer):
-    """One collected iteration, rewarded and with advantages, cut as ``_update_policy`` cuts it."""
-    data = tr.collector.rollout().unsqueeze(0)  # the trainer's [S, E, T] layout, one seed
-    tr._rewards(data)
-    data = data[0]
-    with torch.no_grad():
-        tr.loss.compute_advantage(data)
-    E, T = data.shape
-    L = tr.cfg.segment_len
-    return data.exclude("next").reshape(E, T // L, L).reshape(-1, L)
 
 
 @pytest.mark.parametrize("env, algo", [("fc-5x5", "mixture"), ("pcp-5x5", "ma-gail"),
@@ -36,7 +24,7 @@ def test_ratio_is_one_before_the_first_update(env, algo, tmp_path):
     reproduces the collector's log-probs exactly: no clipped step, zero KL."""
     cfg = make_config(env, algo, seed=0, **(TINY | {"frames_per_batch": 256, "width": 16}))
     tr = Trainer(cfg, tmp_path / "run")
-    segs = _segments(tr)
+    segs = rollout_segments(tr)
     with torch.no_grad():
         out = tr.loss(segs, expert=None)
     assert out["clip_fraction"].item() == 0.0

@@ -20,4 +20,4 @@ if ! .venv/bin/python -c "import torch" 2>/dev/null; then
   fi
 fi
 # torch is installed first, so the project's lower bound (torch>=2.1) pulls nothing more.
-.venv/bin/python -m pip install -q -e ".[dev,plot,ui]"
+.venv/bin/python -m pip install -q -e ".[dev,plot,ui,ray]"

@@ -13,7 +13,7 @@ import importlib
 import sys
 
 #: Modules of ``mixture.cli`` that define subcommands, in the order ``mixture --help`` lists them.
-COMMAND_MODULES = ["envs", "demos", "expert", "train", "play"]
+COMMAND_MODULES = ["envs", "demos", "expert", "train", "study", "play"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,6 +7,13 @@ import json
 from pathlib import Path
 
 from mixture.errors import InputError
+from mixture.training.config import (  # noqa: F401  (the --fast profile, re-exported)
+    FAST_LR_FACTOR,
+    FAST_MINIBATCH_FACTOR,
+    FAST_PPO_EPOCHS,
+    FAST_PROFILE,
+    fast_overrides,
+)
 
 #: ``TrainConfig`` fields with a ``--flag-name`` of their own (default ``None``: the config's default);
 #: ``register`` adds every one and ``config_from_args`` forwards every one.
@@ -99,22 +106,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     pl.set_defaults(func=cmd_plot)
 
 
-#: ``--fast``: more envs, 4x larger iterations, larger minibatches, 2 threads (large matmuls gain from the
-#: second core; the paper's tiny minibatches do not), and on the 5x5 presets one PPO epoch instead of three.
-#: Measured in docs/training.md: the paper profile's final episode length on the 5x5 presets and on fc-10x10.
-FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384, "threads": 2}
-#: ``--fast`` PPO epochs per difficulty: one epoch reaches the paper profile's result on the 5x5 presets and
-#: on fc-10x10 but not on pp-10x10 (19.8 vs 13.2; three epochs: 13.7).
-FAST_PPO_EPOCHS = {"easy": 1, "medium": 3, "hard": 3, "human": 3}
-#: ``--fast`` minibatches as a multiple of the paper's (8 segments easy, 32 otherwise): 128 segments on every
-#: preset. 16x everywhere (512 segments at width 256: 4 gradient steps an iteration) learned too little on
-#: fc-10x10 (62.5 vs the paper profile's 43.4 after the medium budget, 43.2 with 4x) and took 5.4 GiB on
-#: fc-20x20 (3.1 GiB with 4x).
-FAST_MINIBATCH_FACTOR = {"easy": 16, "medium": 4, "hard": 4, "human": 4}
-#: ... and a 3x learning rate (fewer gradient steps per frame; best of {1x, 3x} on fc-5x5, with 3 epochs).
-FAST_LR_FACTOR = 3.0
-
-
 def preset_of_demos(demos: str | None) -> str:
     """The preset a demo set was recorded for (``mixture train --demos D`` without ``--env``)."""
     from mixture.data.demos import demo_env
@@ -139,17 +130,7 @@ def config_from_args(args):
     overrides["greedy_eval"] = args.greedy_eval
     overrides["max_grad_norm"] = args.max_grad_norm
     if args.fast:
-        base = make_config(args.env, args.algo)
-        profile = {**FAST_PROFILE, "ppo_epochs": FAST_PPO_EPOCHS[base.difficulty]}
-        for k, v in profile.items():
-            overrides[k] = overrides[k] or v
-        if overrides["segments_per_minibatch"] is None:
-            factor = FAST_MINIBATCH_FACTOR[base.difficulty]
-            overrides["segments_per_minibatch"] = factor * base.segments_per_minibatch
-        if overrides["lr"] is None:
-            overrides["lr"] = FAST_LR_FACTOR * base.lr
-        if overrides["frames"] is None and overrides["iterations"] is None:
-            overrides["frames"] = base.iterations * base.frames_per_batch  # the paper's frame budget
+        overrides = fast_overrides(args.env, args.algo, overrides)
     seeds = getattr(args, "seeds", None)
     if seeds:
         if len(set(seeds)) != len(seeds):

@@ -215,3 +215,37 @@ def validate(c: TrainConfig) -> None:
     algo = get_algorithm(c.algo)
     if algo.reward == "gail" and c.discriminator == "none":
         raise InputError(f"algorithm {c.algo!r} needs a discriminator: mixed, decentralized or centralized")
+
+
+#: ``--fast``: more envs, 4x larger iterations, larger minibatches, 2 threads (large matmuls gain from the
+#: second core; the paper's tiny minibatches do not), and on the 5x5 presets one PPO epoch instead of three.
+#: Measured in docs/training.md: the paper profile's final episode length on the 5x5 presets and on fc-10x10.
+FAST_PROFILE = {"num_envs": 256, "frames_per_batch": 16384, "threads": 2}
+#: ``--fast`` PPO epochs per difficulty: one epoch reaches the paper profile's result on the 5x5 presets and
+#: on fc-10x10 but not on pp-10x10 (19.8 vs 13.2; three epochs: 13.7).
+FAST_PPO_EPOCHS = {"easy": 1, "medium": 3, "hard": 3, "human": 3}
+#: ``--fast`` minibatches as a multiple of the paper's (8 segments easy, 32 otherwise): 128 segments on every
+#: preset. 16x everywhere (512 segments at width 256: 4 gradient steps an iteration) learned too little on
+#: fc-10x10 (62.5 vs the paper profile's 43.4 after the medium budget, 43.2 with 4x) and took 5.4 GiB on
+#: fc-20x20 (3.1 GiB with 4x).
+FAST_MINIBATCH_FACTOR = {"easy": 16, "medium": 4, "hard": 4, "human": 4}
+#: ... and a 3x learning rate (fewer gradient steps per frame; best of {1x, 3x} on fc-5x5, with 3 epochs).
+FAST_LR_FACTOR = 3.0
+
+
+def fast_overrides(env: str, algo: str, overrides: dict) -> dict:
+    """``overrides`` (``TrainConfig`` fields; ``None`` = not given) with the ``--fast`` profile filled in
+    where a field was not given: :data:`FAST_PROFILE`, the difficulty's PPO epochs, minibatch factor, the
+    3x learning rate and, without ``frames`` or ``iterations``, the paper's frame budget."""
+    out = dict(overrides)
+    base = make_config(env, algo)
+    profile = {**FAST_PROFILE, "ppo_epochs": FAST_PPO_EPOCHS[base.difficulty]}
+    for k, v in profile.items():
+        out[k] = out.get(k) or v
+    if out.get("segments_per_minibatch") is None:
+        out["segments_per_minibatch"] = FAST_MINIBATCH_FACTOR[base.difficulty] * base.segments_per_minibatch
+    if out.get("lr") is None:
+        out["lr"] = FAST_LR_FACTOR * base.lr
+    if out.get("frames") is None and out.get("iterations") is None:
+        out["frames"] = base.iterations * base.frames_per_batch  # the paper's frame budget
+    return out

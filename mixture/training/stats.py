@@ -1,46 +1,95 @@
-"""Aggregate statistics across seeds (docs/original.md#statistics): IQM and bootstrapped IQM confidence
-bands."""
+"""Aggregate statistics across seeds (docs/original.md#statistics), on ``scipy.stats``: the interquartile
+mean (``trim_mean(x, 0.25)``) and percentile-bootstrap confidence intervals (``scipy.stats.bootstrap``),
+the methodology of Agarwal et al. (2021, rliable) that the paper's IQM comes from.
+
+Every function ignores NaNs (a missing run or evaluation). The bootstrap is seeded (``seed``), so a report
+is the same every time it is made from the same runs.
+"""
 
 from __future__ import annotations
 
 import numpy as np
+from scipy import stats as sps
+
+#: Bootstrap resamples unless a caller asks for another number.
+N_BOOT = 2000
 
 
 def iqm(values) -> float:
     """Interquartile mean: sort, drop ``floor(n/4)`` values from each end, mean of the rest
-    (``scipy.stats.trim_mean(values, 0.25)``). NaNs are ignored."""
-    x = np.sort(np.asarray(values, dtype=float).ravel())
+    (``scipy.stats.trim_mean(values, 0.25)``). NaNs are ignored; no value gives NaN."""
+    x = np.asarray(values, dtype=float).ravel()
+    x = x[~np.isnan(x)]
+    return float(sps.trim_mean(x, 0.25)) if x.size else float("nan")
+
+
+def _iqm_axis(x, axis=-1):
+    return sps.trim_mean(x, 0.25, axis=axis)
+
+
+def iqm_ci(values, n_boot: int = N_BOOT, alpha: float = 0.95, seed: int = 42) -> tuple[float, float, float]:
+    """``(iqm, lo, hi)``: the IQM of ``values`` and its ``alpha`` percentile-bootstrap interval (resampling
+    the values with replacement). One value (or all equal): the interval collapses onto it."""
+    x = np.asarray(values, dtype=float).ravel()
     x = x[~np.isnan(x)]
     if x.size == 0:
-        return float("nan")
-    k = x.size // 4
-    return float(x[k : x.size - k].mean())
+        return (float("nan"),) * 3
+    point = float(sps.trim_mean(x, 0.25))
+    if x.size == 1 or np.all(x == x[0]):
+        return point, point, point
+    res = sps.bootstrap((x,), _iqm_axis, n_resamples=n_boot, confidence_level=alpha, method="percentile",
+                        rng=np.random.default_rng(seed), vectorized=True)
+    return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
-def bootstrap_iqm(runs, n_boot: int = 1000, alpha: float = 0.95, seed: int = 42):
-    """Bootstrapped IQM of curves (Agarwal et al. 2021), as the original's tuner computed it.
+def iqm_diff_ci(a, b, n_boot: int = N_BOOT, alpha: float = 0.95,
+                seed: int = 42) -> tuple[float, float, float]:
+    """``(d, lo, hi)`` for ``d = IQM(a) - IQM(b)``, two independent samples each resampled with replacement
+    (percentile bootstrap). The interval excluding 0 is the test the claims of a study read."""
+    x = np.asarray(a, dtype=float).ravel()
+    y = np.asarray(b, dtype=float).ravel()
+    x, y = x[~np.isnan(x)], y[~np.isnan(y)]
+    if x.size == 0 or y.size == 0:
+        return (float("nan"),) * 3
+    point = float(sps.trim_mean(x, 0.25) - sps.trim_mean(y, 0.25))
+    if (x.size == 1 or np.all(x == x[0])) and (y.size == 1 or np.all(y == y[0])):
+        return point, point, point
+
+    def diff(u, v, axis=-1):
+        return _iqm_axis(u, axis) - _iqm_axis(v, axis)
+
+    res = sps.bootstrap((x, y), diff, n_resamples=n_boot, confidence_level=alpha, method="percentile",
+                        rng=np.random.default_rng(seed), vectorized=True, paired=False)
+    return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def bootstrap_iqm(runs, n_boot: int = N_BOOT, alpha: float = 0.95, seed: int = 42):
+    """IQM curve of several runs with its pointwise percentile-bootstrap band.
 
     Args:
         runs: ``[trials, time]`` array (NaN = missing point).
         n_boot: bootstrap resamples of the trials (with replacement).
         alpha: coverage of the band.
-        seed: ``numpy.random.default_rng`` seed.
+        seed: the bootstrap's ``numpy.random.default_rng`` seed.
 
     Returns:
-        ``(lo, mid, hi)`` arrays ``[time]``: the ``(1-alpha)/2`` and ``(1+alpha)/2`` quantiles of the
-        bootstrap IQMs and their mean. With one trial the band collapses onto the run.
+        ``(lo, mid, hi)`` arrays ``[time]``: the band's bounds and the IQM of the trials at each time. With
+        one trial the band collapses onto the run.
     """
     runs = np.atleast_2d(np.asarray(runs, dtype=float))
     n, T = runs.shape
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, n, size=(n_boot, n))
-    samples = np.sort(runs[picks], axis=1)  # [n_boot, n, T]; NaNs sort last
-    valid = (~np.isnan(samples)).sum(axis=1)  # [n_boot, T]
-    k = valid // 4
-    idx = np.arange(n)[None, :, None]
-    keep = (idx >= k[:, None, :]) & (idx < (valid - k)[:, None, :])
-    with np.errstate(invalid="ignore"):
-        iqms = np.where(keep, np.nan_to_num(samples), 0.0).sum(1) / keep.sum(1)
-    lo = np.nanquantile(iqms, (1 - alpha) / 2, axis=0)
-    hi = np.nanquantile(iqms, (1 + alpha) / 2, axis=0)
-    return lo, np.nanmean(iqms, axis=0), hi
+    full = ~np.isnan(runs).any(axis=0)
+    lo, mid, hi = (np.full(T, np.nan) for _ in range(3))
+    cols = np.flatnonzero(full)
+    if cols.size:
+        block = runs[:, cols]
+        mid[cols] = sps.trim_mean(block, 0.25, axis=0)
+        if n == 1 or np.all(block == block[:1]):
+            lo[cols], hi[cols] = mid[cols], mid[cols]
+        else:
+            res = sps.bootstrap((block,), _iqm_axis, n_resamples=n_boot, confidence_level=alpha,
+                                method="percentile", rng=np.random.default_rng(seed), vectorized=True, axis=0)
+            lo[cols], hi[cols] = res.confidence_interval.low, res.confidence_interval.high
+    for t in np.flatnonzero(~full):  # a missing point: the trials that have it
+        mid[t], lo[t], hi[t] = iqm_ci(runs[:, t], n_boot, alpha, seed)
+    return lo, mid, hi

@@ -1,0 +1,296 @@
+"""``mixture study report``: a study's figures in the paper's layout, its table of final IQMs with 95 %
+bootstrap CIs, and a verdict for each of its claims, from the run directories of ``mixture study run``.
+
+Only finished runs count (a run is finished when its ``summary.json`` reports its whole budget); the table
+says how many seeds each cell has. The final value of a run is its last evaluation's mean episode length
+(``summary.json``'s ``episode_len_mean``: steps to finish, lower is better).
+
+Verdicts (``d`` = the other arm's IQM minus the claimed arm's, its 95 % percentile-bootstrap CI from
+:func:`mixture.training.stats.iqm_diff_ci`; a positive ``d`` means the claimed arm is better):
+
+* **beats-all**: holds when every CI lies above 0, fails when any lies below 0, otherwise inconclusive.
+* **competitive** (margin ``m``): holds when every CI's lower end is above ``-m x`` the other arm's IQM (at
+  most ``m`` worse, with 95 % confidence), fails when any CI's upper end is below it, else inconclusive.
+* **sample-efficiency**: per seed, the frames at which its curve first reaches the level ``1.1 x`` the worse
+  of the two arms' final IQMs (a run that never does counts its whole budget); ``d`` is on those frames,
+  judged as beats-all.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mixture.errors import InputError
+from mixture.studies.registry import Claim, Study, study_from_dict
+from mixture.studies.runner import check_same_run, run_done, trial_config
+from mixture.training.metrics import read_metrics
+from mixture.training.plot import BC_DC_REFERENCE, EXPERT_REFERENCE
+from mixture.training.stats import bootstrap_iqm, iqm_ci, iqm_diff_ci
+
+#: Fig. 6's layout: rows (difficulties) x columns (families).
+FIG6_ROWS = ("easy", "medium", "hard")
+FIG6_COLS = ("pp", "pcp", "fc")
+_SIZE = {"easy": "5x5", "medium": "10x10", "hard": "20x20"}
+#: A sample-efficiency level: this factor times the worse arm's final IQM.
+LEVEL_FACTOR = 1.1
+
+
+@dataclass
+class RunResult:
+    """A finished run: its evaluation curve ``frames`` / ``values`` (``[n_evals]``) and final values."""
+
+    preset: str
+    arm: str
+    seed: int
+    frames: np.ndarray
+    values: np.ndarray
+    final: float
+    success: float
+    train_time_s: float
+    grouped: bool  # trained in a group of seeds (which shares one train_time_s)
+
+
+def _float(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def collect(study: Study, out: Path) -> dict[tuple[str, str], list[RunResult]]:
+    """Every finished run of ``study`` under ``out``, by (preset, arm)."""
+    runs: dict[tuple[str, str], list[RunResult]] = defaultdict(list)
+    for preset in study.presets:
+        for arm in study.arms:
+            for seed in study.seeds:
+                d = out / preset / arm.name / f"seed_{seed}"
+                cfg = trial_config(study, preset, arm, seed, d)
+                if not run_done(cfg, d):
+                    continue
+                check_same_run(cfg, d)
+                summary = json.loads((d / "summary.json").read_text())
+                rows = [r for r in read_metrics(d / "metrics.csv") if r.get("episode_len_mean") is not None]
+                runs[(preset, arm.name)].append(RunResult(
+                    preset, arm.name, seed, np.asarray([r["frames"] for r in rows], dtype=float),
+                    np.asarray([r["episode_len_mean"] for r in rows], dtype=float),
+                    float(summary["episode_len_mean"]), _float(summary.get("success_rate")),
+                    _float(summary.get("train_time_s")), (out / preset / arm.name / "summary.json").exists()))
+    return runs
+
+
+def load_recorded(out: Path) -> list[Study]:
+    """The studies recorded under ``OUT/studies/`` by ``mixture study run``."""
+    paths = sorted((out / "studies").glob("*.json"))
+    if not paths:
+        raise InputError(f"{out} holds no study (no {out / 'studies'}/*.json): run `mixture study run NAME "
+                         f"--out {out}` first, or pass --study NAME")
+    return [study_from_dict(json.loads(p.read_text()), where=str(p)) for p in paths]
+
+
+# ---------------------------------------------------------------------------------------------- verdicts
+def frames_to_level(run: RunResult, level: float) -> float:
+    """Frames at the first evaluation at or below ``level`` (the run's last frames if none is)."""
+    hit = np.flatnonzero(run.values <= level)
+    return float(run.frames[hit[0]]) if hit.size else float(run.frames[-1])
+
+
+def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
+    """``{"verdict", "details": [...]}`` of ``claim`` on ``preset`` (see the module docstring)."""
+    others = claim.against or tuple(a.name for a in study.arms if a.name != claim.arm)
+    mine = runs.get((preset, claim.arm), [])
+    details, verdicts = [], []
+    for other in others:
+        theirs = runs.get((preset, other), [])
+        if len(mine) < 2 or len(theirs) < 2:
+            details.append(f"{other}: {len(theirs)} vs {len(mine)} finished seeds (needs 2 each)")
+            verdicts.append("missing")
+            continue
+        if claim.kind == "sample-efficiency":
+            finals = [iqm_ci([r.final for r in rs])[0] for rs in (mine, theirs)]
+            level = LEVEL_FACTOR * max(finals)
+            a = [frames_to_level(r, level) for r in theirs]
+            b = [frames_to_level(r, level) for r in mine]
+            d, lo, hi = iqm_diff_ci(a, b)
+            unit = "frames"
+            what = f"frames to reach {level:.2f}: {iqm_ci(b)[0]:,.0f} vs {iqm_ci(a)[0]:,.0f}"
+        else:
+            a = [r.final for r in theirs]
+            b = [r.final for r in mine]
+            d, lo, hi = iqm_diff_ci(a, b)
+            unit = "steps"
+            what = f"final {iqm_ci(b)[0]:.2f} vs {iqm_ci(a)[0]:.2f}"
+        if claim.kind == "competitive":
+            bound = -claim.margin * iqm_ci(a)[0]
+            v = "holds" if lo > bound else "fails" if hi < bound else "inconclusive"
+        else:
+            v = "holds" if lo > 0 else "fails" if hi < 0 else "inconclusive"
+        verdicts.append(v)
+        details.append(f"{other}: {what}, d = {d:+.2f} {unit} [{lo:+.2f}, {hi:+.2f}] -> {v}")
+    if "missing" in verdicts:
+        anything = mine or any(runs.get((preset, o)) for o in others)
+        verdict = "incomplete" if anything else "not run"
+    elif "fails" in verdicts:
+        verdict = "fails"
+    elif all(v == "holds" for v in verdicts):
+        verdict = "holds"
+    else:
+        verdict = "inconclusive"
+    return {"verdict": verdict, "details": details}
+
+
+# ---------------------------------------------------------------------------------------------- figures
+def _panel(ax, study: Study, runs: dict, preset: str) -> None:
+    any_line = False
+    for arm in study.arms:
+        rs = runs.get((preset, arm.name), [])
+        if not rs:
+            continue
+        n = min(len(r.values) for r in rs)
+        frames = rs[0].frames[:n]
+        lo, mid, hi = bootstrap_iqm(np.stack([r.values[:n] for r in rs]))
+        ax.plot(frames, mid, label=f"{arm.title} ({len(rs)})")
+        if len(rs) > 1:
+            ax.fill_between(frames, lo, hi, alpha=0.2)
+        any_line = True
+    if preset in EXPERT_REFERENCE:
+        ax.axhline(EXPERT_REFERENCE[preset], color="k", ls=":", lw=1, label="expert (Table 3)")
+    if preset in BC_DC_REFERENCE:
+        ax.axhline(BC_DC_REFERENCE[preset], color="gray", ls="--", lw=1, label="BC+DC (original)")
+    if not any_line:
+        ax.text(0.5, 0.5, "not run", ha="center", va="center", transform=ax.transAxes, color="gray")
+    ax.set_title(preset, fontsize=9)
+    ax.set_xlabel("env frames", fontsize=8)
+    ax.set_ylabel("steps to finish", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.legend(fontsize=6)
+
+
+def plot_study(studies: list[Study], runs: dict, out: Path, name: str) -> Path:
+    """One PNG: Fig. 6's 3x3 grid when ``name == "fig6"`` (rows easy / medium / hard, columns PP / PCP /
+    FC), else one row with a panel per preset."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if name == "fig6":
+        by_preset = {p: s for s in studies for p in s.presets}
+        fig, axes = plt.subplots(3, 3, figsize=(13, 10), squeeze=False)
+        for i, row in enumerate(FIG6_ROWS):
+            for j, col in enumerate(FIG6_COLS):
+                preset = f"{col}-{_SIZE[row]}"
+                study = by_preset.get(preset, studies[0])
+                _panel(axes[i][j], study, runs if preset in by_preset else {}, preset)
+    else:
+        study = studies[0]
+        n = len(study.presets)
+        fig, axes = plt.subplots(1, n, figsize=(4.4 * n, 3.6), squeeze=False)
+        for ax, preset in zip(axes[0], study.presets):
+            _panel(ax, study, runs, preset)
+    fig.suptitle(name + " (IQM across seeds, 95 % bootstrap band; lower is better)", fontsize=10)
+    fig.tight_layout()
+    path = out / f"{name}.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------- the report
+def compute_hours(runs: dict) -> float:
+    """Training hours of the runs: each solo run's ``train_time_s``, and a group's once."""
+    total = 0.0
+    for rs in runs.values():
+        total += sum(r.train_time_s for r in rs if not r.grouped)
+        total += max((r.train_time_s for r in rs if r.grouped), default=0.0)
+    return total / 3600
+
+
+def _cell(rs: list[RunResult], n_seeds: int) -> str:
+    if not rs:
+        return "–"
+    point, lo, hi = iqm_ci([r.final for r in rs])
+    seeds = f" ({len(rs)}/{n_seeds} seeds)" if len(rs) < n_seeds else ""
+    return f"{point:.2f} [{lo:.2f}, {hi:.2f}]{seeds}"
+
+
+def report(out: str | Path, dest: str | Path | None = None, studies: list[Study] | None = None,
+           plots: bool = True) -> dict:
+    """Write ``report.md``, one PNG per figure, ``runs.csv`` (each finished run's final values) and
+    ``curves.csv`` (each run's evaluations) to ``dest`` (default ``OUT/report``); returns
+    ``{"tables": {study: {(preset, arm): (iqm, lo, hi, n)}}, "claims": [...], "files": [...]}``."""
+    out = Path(out)
+    dest = Path(dest) if dest is not None else out / "report"
+    dest.mkdir(parents=True, exist_ok=True)
+    studies = studies or load_recorded(out)
+    result = {"tables": {}, "claims": [], "files": []}
+    lines = [f"# Study report: {out}", "",
+             "Final steps to finish (lower is better): IQM across finished seeds [95 % percentile-bootstrap "
+             "CI]. "
+             "Verdicts read the 95 % CI of the IQM difference (mixture.studies.report).", ""]
+    all_runs: list[RunResult] = []
+    figures: dict[str, list[Study]] = defaultdict(list)
+    runs_by_study = {}
+    for study in studies:
+        runs = collect(study, out)
+        runs_by_study[study.name] = runs
+        figures[study.figure or study.name].append(study)
+        all_runs += [r for rs in runs.values() for r in rs]
+        arms = study.arms
+        budget = f"{study.frames:,} frames" if study.frames else "the difficulty's default"
+        lines += [f"## {study.name}", "", study.description or "", "",
+                  f"profile `{study.profile}`, budget {budget} per run, seeds "
+                  f"{', '.join(map(str, study.seeds))}", "",
+                  "| preset | " + " | ".join(a.title for a in arms)
+                  + " | expert (Table 3) | BC+DC (original) |",
+                  "|---" * (len(arms) + 3) + "|"]
+        table = {}
+        for preset in study.presets:
+            cells = []
+            for a in arms:
+                rs = runs.get((preset, a.name), [])
+                cells.append(_cell(rs, len(study.seeds)))
+                if rs:
+                    point, lo, hi = iqm_ci([r.final for r in rs])
+                    table[(preset, a.name)] = (point, lo, hi, len(rs))
+            lines.append(f"| {preset} | " + " | ".join(cells) + f" | {EXPERT_REFERENCE.get(preset, '–')} | "
+                         f"{BC_DC_REFERENCE.get(preset, '–')} |")
+        result["tables"][study.name] = table
+        if study.claims:
+            lines += ["", "| claim | preset | verdict | details |", "|---|---|---|---|"]
+            for claim in study.claims:
+                for preset in claim.presets or study.presets:
+                    j = judge(claim, study, runs, preset)
+                    result["claims"].append({"study": study.name, "claim": claim.text or claim.kind,
+                                             "kind": claim.kind, "arm": claim.arm, "preset": preset, **j})
+                    lines.append(f"| {claim.text or claim.kind} | {preset} | **{j['verdict']}** | "
+                                 f"{'<br>'.join(j['details'])} |")
+        lines += ["", f"Training time of its finished runs: {compute_hours(runs):.1f} h (a group of seeds "
+                  f"counts its time once).", ""]
+    if plots:
+        for name, group in figures.items():
+            merged = {k: v for s in group for k, v in runs_by_study[s.name].items()}
+            path = plot_study(group, merged, dest, name)
+            result["files"].append(str(path))
+            lines += [f"![{name}]({path.name})", ""]
+    with open(dest / "runs.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["preset", "arm", "seed", "episode_len_mean", "success_rate", "train_time_s"])
+        for r in sorted(set((r.preset, r.arm, r.seed, r.final, r.success, r.train_time_s) for r in all_runs)):
+            w.writerow(r)
+    with open(dest / "curves.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["preset", "arm", "seed", "frames", "episode_len_mean"])
+        seen = set()
+        for r in all_runs:
+            if (r.preset, r.arm, r.seed) in seen:
+                continue
+            seen.add((r.preset, r.arm, r.seed))
+            for fr, v in zip(r.frames, r.values):
+                w.writerow([r.preset, r.arm, r.seed, int(fr), f"{v:.4f}"])
+    (dest / "report.md").write_text("\n".join(lines) + "\n")
+    result["files"] += [str(dest / n) for n in ("report.md", "runs.csv", "curves.csv")]
+    return result

@@ -1,0 +1,374 @@
+"""Run a study's grid on Ray: one task per (preset, arm) group of seeds (or per seed), resumable.
+
+Layout of ``OUT`` (every run directory is a ``mixture train`` run directory)::
+
+    OUT/studies/<study>.json           the study as run (what ``mixture study report OUT`` reads)
+    OUT/<preset>/<arm>/seed_<k>/       one run: config.json, metrics.csv, summary.json, checkpoints/
+    OUT/<preset>/<arm>/checkpoints/    a group's checkpoint (group.pt), when its seeds trained together
+    OUT/<preset>/<arm>/train*.log      each task's output
+
+A run is **done** when its ``summary.json`` reports the whole budget; re-running a study skips done runs,
+resumes interrupted ones from their checkpoints and starts the rest. A run directory holding another
+configuration is refused before anything starts (the fields that differ are named). A task that fails is
+reported with its log and does not stop the others; ``run_study`` returns them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import os
+import signal
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mixture.errors import InputError
+from mixture.studies.registry import Arm, Study, validate_study
+
+#: Config fields that do not change what a run computes, so two configs differing only there are the same run.
+NOT_IDENTITY = ("out", "seed", "threads", "logger")
+
+
+def trial_config(study: Study, preset: str, arm: Arm, seed: int, out: Path):
+    """The ``TrainConfig`` of one run of ``study``: ``mixture train --env preset --algo arm.algo`` with the
+    study's and the arm's overrides, the study's budget and threads, and its profile (``fast``: the
+    ``--fast`` fields not set explicitly)."""
+    from mixture.training.config import fast_overrides, make_config
+
+    overrides = {**study.overrides, **arm.overrides}
+    if study.frames is not None and "frames" not in overrides and "iterations" not in overrides:
+        overrides["frames"] = study.frames
+    overrides.setdefault("threads", study.threads)
+    if study.profile == "fast":
+        overrides = fast_overrides(preset, arm.algo, overrides)
+    return make_config(preset, arm.algo, seed=seed, out=str(out), **overrides)
+
+
+def total_iterations(cfg) -> int:
+    """What ``Trainer.total_iterations`` gives for ``cfg`` (frames over frames per batch, or iterations)."""
+    from mixture.algorithms import get_algorithm
+
+    if cfg.frames is not None and get_algorithm(cfg.algo).ppo:
+        return max(1, math.ceil(cfg.frames / cfg.frames_per_batch))
+    return cfg.iterations
+
+
+def identity(cfg) -> dict:
+    return {k: v for k, v in dataclasses.asdict(cfg).items() if k not in NOT_IDENTITY}
+
+
+def check_same_run(cfg, run_dir: Path) -> None:
+    from mixture.training.config import TrainConfig
+
+    path = run_dir / "config.json"
+    if not path.exists():
+        return
+    saved = identity(TrainConfig.from_json(path.read_text()))
+    want = identity(cfg)
+    diff = [f"{k} {saved.get(k)!r} (wanted {want[k]!r})" for k in want if saved.get(k) != want[k]]
+    if diff:
+        raise InputError(f"{run_dir} holds a run of another configuration: {'; '.join(diff)}. Choose another "
+                         f"--out, or remove that directory to retrain it")
+
+
+def run_done(cfg, run_dir: Path) -> bool:
+    path = run_dir / "summary.json"
+    if not path.exists():
+        return False
+    try:
+        return json.loads(path.read_text()).get("iterations", 0) >= total_iterations(cfg)
+    except (OSError, ValueError):
+        return False
+
+
+def _group_seeds(arm_dir: Path) -> list[int] | None:
+    path = arm_dir / "checkpoints" / "group.pt"
+    if not path.exists():
+        return None
+    from mixture.training.checkpoint import load_checkpoint
+
+    try:
+        return [int(s) for s in load_checkpoint(path)["seeds"]]
+    except Exception:  # an unreadable group checkpoint: its seeds start again
+        return None
+
+
+@dataclass
+class Trial:
+    """One Ray task: ``seeds`` of (``preset``, ``arm``) trained as a group (``group``) or one solo seed.
+
+    ``out`` is the ``Trainer``'s directory (the arm directory for a group, the seed directory for a solo
+    run); ``resume`` says whether a checkpoint of exactly this task is there to continue from.
+    """
+
+    preset: str
+    arm: str
+    seeds: list[int]
+    out: Path
+    group: bool
+    resume: bool
+    config: dict = field(repr=False, default_factory=dict)  # the first seed's TrainConfig, as a dict
+    threads: int = 1
+
+    @property
+    def name(self) -> str:
+        seeds = ",".join(map(str, self.seeds))
+        return f"{self.preset}/{self.arm} seed{'s' if len(self.seeds) > 1 else ''} {seeds}"
+
+    @property
+    def log(self) -> Path:
+        seeds = "-".join(map(str, self.seeds))
+        return self.out / (f"train_seeds{seeds}.log" if self.group else "train.log")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["out"] = str(self.out.resolve())  # a Ray worker need not share the driver's working directory
+        return d
+
+
+@dataclass
+class Plan:
+    """What running a study over ``out`` does: the tasks to run and the runs already done."""
+
+    study: Study
+    out: Path
+    trials: list[Trial]
+    done: list[tuple[str, str, int]]  # (preset, arm, seed)
+
+    @property
+    def runs_total(self) -> int:
+        return len(self.done) + sum(len(t.seeds) for t in self.trials)
+
+
+def select(study: Study, *, seeds=None, presets=None, arms=None, profile=None, frames=None) -> Study:
+    """``study`` restricted to (or with) the given seeds, presets, arms, profile or budget; validated."""
+    changes = {}
+    if seeds:
+        changes["seeds"] = tuple(int(s) for s in seeds)
+    if presets:
+        unknown = [p for p in presets if p not in study.presets]
+        if unknown:
+            raise InputError(f"--presets: study {study.name!r} has no preset {unknown[0]!r}; presets: "
+                             f"{', '.join(study.presets)}")
+        changes["presets"] = tuple(p for p in study.presets if p in presets)
+    if arms:
+        for a in arms:
+            study.arm(a)  # names the arms on a typo
+        changes["arms"] = tuple(a for a in study.arms if a.name in arms)
+        kept = set(arms)
+        changes["claims"] = tuple(c for c in study.claims
+                                  if c.arm in kept and all(x in kept for x in c.against))
+    if profile:
+        changes["profile"] = profile
+    if frames:
+        changes["frames"] = int(frames)
+    if not changes:
+        return study
+    out = dataclasses.replace(study, **changes)
+    validate_study(out)
+    return out
+
+
+def plan(study: Study, out: str | os.PathLike) -> Plan:
+    """The tasks that finish ``study`` in ``out`` (see the module docstring); refuses a run directory that
+    holds another configuration."""
+    out = Path(out)
+    trials: list[Trial] = []
+    done: list[tuple[str, str, int]] = []
+    for preset in study.presets:
+        for arm in study.arms:
+            arm_dir = out / preset / arm.name
+            cfgs = {s: trial_config(study, preset, arm, s, arm_dir / f"seed_{s}") for s in study.seeds}
+            for s, cfg in cfgs.items():
+                check_same_run(cfg, arm_dir / f"seed_{s}")
+            missing = []
+            for s, cfg in cfgs.items():
+                if run_done(cfg, arm_dir / f"seed_{s}"):
+                    done.append((preset, arm.name, s))
+                else:
+                    missing.append(s)
+            if not missing:
+                continue
+            first = cfgs[missing[0]]
+            grouping = study.group == "always" or (study.group == "auto" and first.width <= 64)
+            group_seeds = _group_seeds(arm_dir)
+            unfinished = (group_seeds is not None and any(s in missing for s in group_seeds)
+                          and not any(run_done(first, arm_dir / f"seed_{s}") for s in group_seeds))
+            if unfinished:  # an interrupted group: continue it as it was started
+                trials.append(Trial(preset, arm.name, group_seeds, arm_dir, True, True,
+                                    json.loads(first.to_json()), first.threads))
+                missing = [s for s in missing if s not in group_seeds]
+            partial = [s for s in missing if (arm_dir / f"seed_{s}" / "checkpoints" / "last.pt").exists()]
+            fresh = [s for s in missing if s not in partial]
+            solo = partial + (fresh if not (grouping and len(fresh) > 1 and not unfinished) else [])
+            if grouping and len(fresh) > 1 and not unfinished:
+                trials.append(Trial(preset, arm.name, fresh, arm_dir, True, False,
+                                    json.loads(cfgs[fresh[0]].to_json()), first.threads))
+            for s in sorted(solo):
+                trials.append(Trial(preset, arm.name, [s], arm_dir / f"seed_{s}", False, s in partial,
+                                    json.loads(cfgs[s].to_json()), first.threads))
+    return Plan(study, out, trials, done)
+
+
+# ---------------------------------------------------------------------------------------------- a task
+def execute_trial(trial: dict) -> dict:
+    """Train one task (in a Ray worker, or in-process): output to the task's log, an exclusive lock on it
+    (two processes never train the same runs), every exception caught and returned as a failure."""
+    import fcntl
+
+    t = Trial(**{**trial, "out": Path(trial["out"])})
+    t.out.mkdir(parents=True, exist_ok=True)
+    start = time.time()
+    with open(t.log, "a") as log:
+        try:
+            fcntl.flock(log, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return {"status": "failed", "trial": t.name, "log": str(t.log), "seeds": t.seeds,
+                    "error": f"another process is training {t.name} (its log {t.log} is locked)"}
+        with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+            try:
+                import torch
+
+                from mixture.training.config import TrainConfig
+                from mixture.training.trainer import Trainer
+
+                cfg = TrainConfig(**t.config)
+                torch.set_num_threads(cfg.threads)
+                print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {t.name} (pid {os.getpid()}, "
+                      f"{'resume' if t.resume else 'start'})", flush=True)
+                trainer = Trainer(cfg, t.out, seeds=t.seeds if t.group else None,
+                                  log=lambda *a: print(*a, flush=True))
+                summary = trainer.run(resume=t.resume or not t.group)
+                print(f"--- done in {time.time() - start:.0f} s", flush=True)
+            except BaseException as err:  # noqa: BLE001 (a failed run is reported, never raised)
+                traceback.print_exc(file=log)
+                log.flush()
+                return {"status": "failed", "trial": t.name, "log": str(t.log), "seeds": t.seeds,
+                        "error": f"{type(err).__name__}: {err}"}
+    values = summary["episode_len_mean"] if t.group else [summary["episode_len_mean"]]
+    return {"status": "done", "trial": t.name, "log": str(t.log), "seeds": t.seeds,
+            "episode_len_mean": values, "wall_s": time.time() - start}
+
+
+# ---------------------------------------------------------------------------------------------- the grid
+def _fmt_time(s: float) -> str:
+    s = int(max(s, 0))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+def record_study(study: Study, out: Path) -> Path:
+    """Write ``OUT/studies/<name>.json``; seeds already recorded there are kept (a report covers them)."""
+    from mixture.training.checkpoint import atomic_write_text
+
+    path = out / "studies" / f"{study.name}.json"
+    data = study.to_dict()
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+            data["seeds"] = sorted(set(old.get("seeds", [])) | set(data["seeds"]))  # a report covers them all
+            data["presets"] = [p for p in old.get("presets", []) if p not in data["presets"]] + list(
+                data["presets"])
+            names = {a["name"] for a in data["arms"]}
+            data["arms"] = [a for a in old.get("arms", []) if a["name"] not in names] + list(data["arms"])
+            cnames = {(c["kind"], c["arm"]) for c in data["claims"]}
+            data["claims"] = [c for c in old.get("claims", [])
+                              if (c["kind"], c["arm"]) not in cnames] + list(data["claims"])
+        except (OSError, ValueError):
+            pass
+    atomic_write_text(json.dumps(data, indent=2, sort_keys=True), path)
+    return path
+
+
+def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = None,
+              address: str | None = None, log=print) -> dict:
+    """Run every task of ``plan(study, out)`` on Ray and return ``{"done": [...], "failed": [...],
+    "skipped": n}`` (each entry a task's result; a failure carries its error and log path).
+
+    Args:
+        parallel: tasks at once (default: this machine's cores over the study's threads, or with
+            ``address`` as many as the cluster schedules).
+        address: an existing Ray cluster (``ray.init(address=...)``); default: a local instance sized to
+            ``parallel`` tasks.
+    """
+    out = Path(out)
+    p = plan(study, out)
+    record_study(study, out)
+    todo = p.trials
+    log(f"study {study.name}: {p.runs_total} runs ({len(study.presets)} presets x {len(study.arms)} arms x "
+        f"{len(study.seeds)} seeds), {len(p.done)} done, {len(todo)} task{'s' if len(todo) != 1 else ''} "
+        f"to run -> {out}")
+    result = {"done": [], "failed": [], "skipped": len(p.done)}
+    if not todo:
+        return result
+    try:
+        import ray
+    except ImportError:
+        raise InputError("mixture study run needs Ray: pip install 'mixture[ray]'") from None
+    threads = max(t.threads for t in todo)
+    cores = os.cpu_count() or 1
+    if parallel is not None and parallel < 1:
+        raise InputError(f"--parallel must be a positive integer; got {parallel}")
+    started = False
+    previous = None
+    if threading.current_thread() is threading.main_thread():  # kill PID: shut Ray and its workers down too
+        previous = signal.signal(signal.SIGTERM, _sigterm)
+    if not ray.is_initialized():
+        kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=True, logging_level="ERROR")
+        if address:
+            ray.init(address=address, **kw)
+        else:
+            ray.init(num_cpus=max(threads, (parallel or max(1, cores // threads)) * threads), **kw)
+        started = True
+    limit = parallel or max(1, int(ray.cluster_resources().get("CPU", cores)) // threads)
+    task = ray.remote(max_calls=1)(execute_trial)
+    t0 = time.time()
+    runs_left = sum(len(t.seeds) for t in todo)
+    runs_done = 0
+    queue = list(todo)
+    running: dict = {}
+    try:
+        while queue or running:
+            while queue and len(running) < limit:
+                t = queue.pop(0)
+                ref = task.options(num_cpus=t.threads).remote(t.to_dict())
+                running[ref] = t
+                log(f"  start {t.name} ({'resume' if t.resume else 'new'}; {t.threads} CPU; log {t.log})")
+            ready, _ = ray.wait(list(running), num_returns=1)
+            for ref in ready:
+                t = running.pop(ref)
+                try:
+                    r = ray.get(ref)
+                except Exception as err:  # the worker died (killed, out of memory)
+                    r = {"status": "failed", "trial": t.name, "log": str(t.log), "seeds": t.seeds,
+                         "error": f"worker lost: {type(err).__name__}: {err}"}
+                runs_done += len(t.seeds)
+                elapsed = time.time() - t0
+                eta = elapsed / runs_done * (runs_left - runs_done)
+                head = (f"[{len(p.done) + runs_done}/{p.runs_total} runs, {_fmt_time(elapsed)} elapsed, "
+                        f"ETA {_fmt_time(eta)}]")
+                if r["status"] == "done":
+                    from mixture.training.stats import iqm
+
+                    v = r["episode_len_mean"]
+                    vals = ", ".join(f"{x:.2f}" for x in v)
+                    log(f"{head} done {t.name}: episode_len {vals}"
+                        + (f" (IQM {iqm(v):.2f})" if len(v) > 1 else "") + f" in {_fmt_time(r['wall_s'])}")
+                    result["done"].append(r)
+                else:
+                    log(f"{head} FAILED {t.name}: {r['error']} (log: {r['log']})")
+                    result["failed"].append(r)
+    finally:
+        if started:
+            ray.shutdown()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    return result
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt("SIGTERM")

@@ -1,0 +1,10 @@
+import pytest
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _demo_cache(tmp_path_factory):
+    """Cache generated expert demos in a session temp dir (not the user's ~/.cache)."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MIXTURE_CACHE", str(tmp_path_factory.mktemp("mixture_cache")))
+    yield
+    mp.undo()

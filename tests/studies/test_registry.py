@@ -1,0 +1,147 @@
+"""The study registry (every entry, BenchMARL-style) and study files: the paper's arms, and bad fields refused
+with their names and the allowed values."""
+
+import dataclasses
+
+import pytest
+
+from mixture.errors import InputError
+from mixture.studies import STUDIES, get_study, load_study, select, trial_config
+from mixture.studies.runner import identity
+
+
+@pytest.mark.parametrize("name", list(STUDIES))
+def test_every_registered_study_builds_a_config_for_every_run(name, tmp_path):
+    study = STUDIES[name]
+    for preset in study.presets:
+        for arm in study.arms:
+            cfg = trial_config(study, preset, arm, study.seeds[0], tmp_path)
+            assert (cfg.env, cfg.algo) == (preset, arm.algo)
+    assert study.claims, "every paper study judges a claim"
+
+
+@pytest.mark.parametrize("difficulty,size", [("easy", "5x5"), ("medium", "10x10"), ("hard", "20x20")])
+def test_fig6_is_mixture_against_the_four_baselines(difficulty, size):
+    s = STUDIES[f"fig6-{difficulty}"]
+    assert s.presets == (f"pp-{size}", f"pcp-{size}", f"fc-{size}")
+    assert {a.algo for a in s.arms} == {"mixture", "nc-ma-gail", "ma-gail", "marl", "bc-dc"}
+    assert all(not a.overrides for a in s.arms)  # the paper's hyper-parameters: mixture train's defaults
+
+
+def _resolved(study, preset, arm, tmp_path):
+    return trial_config(study, preset, study.arm(arm), 0, tmp_path)
+
+
+def test_ablation_arms_change_exactly_what_the_paper_ablates(tmp_path):
+    base = _resolved(STUDIES["fig6-easy"], "fc-5x5", "mixture", tmp_path)
+    fig7 = STUDIES["fig7"]
+    discs = {_resolved(fig7, "fc-5x5", a.name, tmp_path).discriminator for a in fig7.arms}
+    assert discs == {"mixed", "decentralized", "centralized"}
+    for a in fig7.arms:
+        c = _resolved(fig7, "fc-5x5", a.name, tmp_path)
+        assert c.bc == "none"  # lambda_BC = 0
+        diff = {k for k, v in identity(c).items() if identity(base)[k] != v}
+        assert diff <= {"bc", "discriminator"}, diff
+    fig8 = STUDIES["fig8"]
+    on, off = (_resolved(fig8, "pp-5x5", a, tmp_path) for a in ("mixture", "mixture-no-mim"))
+    assert on.mim_coef == 0.1 and off.mim_coef == 0.0
+    assert {k for k in identity(on) if identity(on)[k] != identity(off)[k]} == {"mim_coef"}
+    fig9 = STUDIES["fig9"]
+    bcs = [_resolved(fig9, "fc-10x10", a.name, tmp_path) for a in fig9.arms]
+    assert [(c.bc, c.bc_pretrain_epochs) for c in bcs] == [("online", 0), ("offline", 50), ("none", 0)]
+
+
+def test_an_arm_name_means_the_same_runs_in_every_study():
+    seen = {}
+    for s in STUDIES.values():
+        for a in s.arms:
+            key = (a.algo, tuple(sorted(a.overrides.items())))
+            assert seen.setdefault(a.name, key) == key, f"arm {a.name!r} differs between studies"
+
+
+def test_fast_profile_and_frames_apply_like_mixture_train(tmp_path):
+    from mixture.cli import build_parser
+    from mixture.cli.train import config_from_args
+
+    s = select(STUDIES["fig6-easy"], profile="fast")
+    cfg = _resolved(s, "pcp-5x5", "marl", tmp_path)
+    argv = ["train", "--env", "pcp-5x5", "--algo", "marl", "--fast", "--threads", "1"]
+    args = build_parser().parse_args(argv)
+    cli_cfg, _ = config_from_args(args)
+    assert identity(cfg) == identity(cli_cfg)
+    small = select(STUDIES["fig6-easy"], frames=8192)
+    assert _resolved(small, "pp-5x5", "mixture", tmp_path).frames == 8192
+
+
+def _write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+GOOD = """
+name = "mine"
+presets = ["fc-5x5"]
+seeds = [0, 1]
+profile = "fast"
+[[arms]]
+name = "mixture"
+algo = "mixture"
+[[arms]]
+name = "no-mim"
+algo = "mixture"
+overrides = { mim_coef = 0.0 }
+[[claims]]
+kind = "beats-all"
+arm = "mixture"
+"""
+
+
+def test_a_study_file_loads(tmp_path):
+    s = load_study(_write(tmp_path, GOOD))
+    assert (s.name, s.presets, s.seeds, s.profile) == ("mine", ("fc-5x5",), (0, 1), "fast")
+    assert s.arm("no-mim").overrides == {"mim_coef": 0.0}
+    assert get_study(str(tmp_path / "s.toml")) == s
+    json_path = _write(tmp_path, s.to_json(), "s.json")
+    assert load_study(json_path) == s
+
+
+@pytest.mark.parametrize("change,expected", [
+    (("seeds = [0, 1]", "seeds = [0, 1]\ncolour = 3"), ["unknown study field colour", "allowed:", "presets"]),
+    (('presets = ["fc-5x5"]', 'presets = ["fc-6x6"]'), ["unknown preset 'fc-6x6'", "allowed:", "fc-5x5"]),
+    (('algo = "mixture"\n[[arms]]', 'algo = "gail"\n[[arms]]'),
+     ["unknown algo 'gail'", "allowed:", "ma-gail"]),
+    (("mim_coef = 0.0", "mim = 0.0"), ["unknown or reserved field 'mim'", "allowed:", "mim_coef"]),
+    (("mim_coef = 0.0", "seed = 3"), ["unknown or reserved field 'seed'"]),
+    (("mim_coef = 0.0", "lr = -1.0"), ["arm 'no-mim'", "lr must be a non-negative number"]),
+    (("mim_coef = 0.0", 'bc = "sometimes"'), ["bc must be one of online, offline, none"]),
+    (('profile = "fast"', 'profile = "quick"'), ["profile must be one of paper, fast"]),
+    (('kind = "beats-all"', 'kind = "wins"'), ["claim kind must be one of beats-all, competitive"]),
+    (('arm = "mixture"\n', 'arm = "ours"\n'), ["names arm 'ours'", "arms: mixture, no-mim"]),
+    (("seeds = [0, 1]", "seeds = [0, 0]"), ["seeds must be distinct"]),
+    (('name = "no-mim"', 'name = "mixture"'), ["arm names must be distinct"]),
+    (('name = "no-mim"', 'label = "x"'), ["arms[1] needs name and algo"]),
+    (("seeds = [0, 1]", "seeds = [0, 1"), ["not valid TOML"]),
+])
+def test_a_bad_study_file_names_the_field_and_the_allowed_values(tmp_path, change, expected):
+    old, new = change
+    assert old in GOOD
+    with pytest.raises(InputError) as err:
+        load_study(_write(tmp_path, GOOD.replace(old, new, 1)))
+    for part in expected:
+        assert part in str(err.value), str(err.value)
+
+
+def test_unknown_study_and_selection_errors(tmp_path):
+    with pytest.raises(InputError, match="unknown study 'fig10'; allowed: fig6-easy"):
+        get_study("fig10")
+    with pytest.raises(FileNotFoundError):
+        get_study(str(tmp_path / "missing.toml"))
+    with pytest.raises(InputError, match="has no preset 'pp-10x10'"):
+        select(STUDIES["fig7"], presets=["pp-10x10"])
+    with pytest.raises(InputError, match="has no arm 'mim'"):
+        select(STUDIES["fig8"], arms=["mim"])
+    kept = select(STUDIES["fig8"], arms=["mixture-no-mim"])
+    assert [a.name for a in kept.arms] == ["mixture-no-mim"] and not kept.claims
+    fig8 = STUDIES["fig8"]
+    assert dataclasses.replace(kept, arms=fig8.arms, claims=fig8.claims) == fig8

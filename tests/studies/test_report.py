@@ -1,0 +1,142 @@
+"""``mixture study report`` on synthetic run directories whose IQMs, CIs and verdicts are worked out by hand;
+the statistics against an exact bootstrap; what ``plan`` runs, skips and resumes."""
+
+import csv
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from mixture.errors import InputError
+from mixture.studies import Arm, Claim, Study, plan, trial_config
+from mixture.studies.report import report
+from mixture.training.checkpoint import atomic_save
+from mixture.training.stats import bootstrap_iqm, iqm_ci, iqm_diff_ci
+
+FRAMES = [0, 1000, 2000, 3000]
+
+
+def _study(claims=(), presets=("fc-5x5",)):
+    arms = (Arm("ours", "mixture"), Arm("base", "nc-ma-gail"), Arm("twin", "mixture", {"mim_coef": 0.0}))
+    return Study("synthetic", presets, arms, seeds=(0, 1, 2), claims=claims,
+                 overrides={"iterations": 3, "frames_per_batch": 1024, "num_envs": 64})
+
+
+def fake_run(out, study, preset, arm, seed, curve, success=0.9, iterations=None):
+    """A finished run directory as the trainer writes it: config.json, metrics.csv, summary.json."""
+    d = out / preset / arm / f"seed_{seed}"
+    d.mkdir(parents=True)
+    cfg = trial_config(study, preset, study.arm(arm), seed, d)
+    (d / "config.json").write_text(cfg.to_json())
+    with open(d / "metrics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["iteration", "frames", "episode_len_mean", "loss_objective"])
+        for i, (fr, v) in enumerate(zip(FRAMES, curve)):
+            w.writerow([i, fr, v, 0.1])
+    summary = {"env": preset, "algo": cfg.algo, "seed": seed, "iterations": iterations or cfg.iterations,
+               "frames": FRAMES[-1], "episode_len_mean": curve[-1], "success_rate": success,
+               "train_time_s": 60.0}
+    (d / "summary.json").write_text(json.dumps(summary))
+    return d
+
+
+def test_iqm_ci_of_three_seeds_is_their_mean_within_min_and_max():
+    # n = 3: the IQM trims nothing (the mean); each value resampled 3 times has probability 1/27 > 2.5 %, so
+    # the 95 % percentile interval runs from the smallest to the largest value.
+    assert iqm_ci([10.0, 20.0, 40.0]) == pytest.approx((70 / 3, 10.0, 40.0))
+    d, lo, hi = iqm_diff_ci([20.0, 21.0, 22.0], [10.0, 11.0, 12.0])
+    assert d == pytest.approx(10.0) and 8.0 <= lo < 10.0 < hi <= 12.0
+    assert iqm_ci([5.0]) == (5.0, 5.0, 5.0)
+
+
+def test_bootstrap_matches_the_exact_bootstrap_distribution():
+    # n = 4: all 4^4 resamples are equally likely; their IQMs' quantiles are the exact percentile interval.
+    x = np.array([1.0, 2.0, 4.0, 8.0])
+    exact = [np.sort(np.asarray(r))[1:3].mean() for r in itertools.product(x, repeat=4)]
+    want_lo, want_hi = np.quantile(exact, [0.025, 0.975])
+    point, lo, hi = iqm_ci(x, n_boot=20000)
+    assert point == pytest.approx(3.0)  # trim one from each end: (2 + 4) / 2
+    assert lo == pytest.approx(want_lo, abs=0.26) and hi == pytest.approx(want_hi, abs=0.26)
+    # curves of 2 trials, [2, time]: a resample is (a, a), (a, b), (b, a) or (b, b), each with probability
+    # 1/4, so at each time the IQM (the mean of 2) is the midpoint and the 95 % band runs from one trial to
+    # the other.
+    lo_c, mid_c, hi_c = bootstrap_iqm(np.stack([x, x + 1.0]), n_boot=20000)
+    assert mid_c == pytest.approx(x + 0.5) and lo_c == pytest.approx(x) and hi_c == pytest.approx(x + 1.0)
+
+
+def test_report_tables_and_verdicts(tmp_path):
+    claims = (Claim("beats-all", "ours", ("base",), text="ours beats base"),
+              Claim("beats-all", "base", ("ours",), text="base beats ours"),
+              Claim("beats-all", "ours", ("twin",), text="ours beats twin"),
+              Claim("competitive", "twin", ("ours",), margin=0.1, text="twin competitive"),
+              Claim("sample-efficiency", "ours", ("twin",), text="ours faster"))
+    study = _study(claims)
+    for seed, (o, b, t) in enumerate([(10.0, 20.0, 10.5), (11.0, 21.0, 10.6), (12.0, 22.0, 10.7)]):
+        fake_run(tmp_path, study, "fc-5x5", "ours", seed, [40.0, 15.0, o, o])  # reaches 1.1 x 11.0 at 2000
+        fake_run(tmp_path, study, "fc-5x5", "base", seed, [40.0, 30.0, 25.0, b])
+        fake_run(tmp_path, study, "fc-5x5", "twin", seed, [40.0, 35.0, 30.0, t])  # reaches it only at 3000
+    res = report(tmp_path, tmp_path / "rep", [study])
+    table = res["tables"]["synthetic"]
+    assert table[("fc-5x5", "ours")] == pytest.approx((11.0, 10.0, 12.0, 3))
+    assert table[("fc-5x5", "base")] == pytest.approx((21.0, 20.0, 22.0, 3))
+    verdicts = {c["claim"]: c["verdict"] for c in res["claims"]}
+    assert verdicts == {"ours beats base": "holds", "base beats ours": "fails",
+                        # twin - ours = 10.6 - 11.0, its CI inside [10.5 - 12, 10.7 - 10] = [-1.5, 0.7]:
+                        # it contains 0
+                        "ours beats twin": "inconclusive",
+                        # ours - twin >= 10.0 - 10.7 = -0.7 on every resample, above -10 % x 11.0 = -1.1
+                        "twin competitive": "holds",
+                        # every seed: 2000 vs 3000 frames to reach 1.1 x max(11.0, 10.6) = 12.1
+                        "ours faster": "holds"}
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "11.00 [10.00, 12.00]" in md and "**fails**" in md
+    assert (tmp_path / "rep" / "synthetic.png").stat().st_size > 10_000
+    rows = list(csv.DictReader(open(tmp_path / "rep" / "runs.csv")))
+    assert len(rows) == 9 and {r["arm"] for r in rows} == {"ours", "base", "twin"}
+
+
+def test_report_counts_only_finished_runs_and_says_what_is_missing(tmp_path):
+    study = _study((Claim("beats-all", "ours", ("base",)),))
+    for seed in range(3):
+        fake_run(tmp_path, study, "fc-5x5", "ours", seed, [40.0, 20.0, 12.0, 10.0 + seed])
+    fake_run(tmp_path, study, "fc-5x5", "base", 0, [40, 30, 25, 20.0])
+    fake_run(tmp_path, study, "fc-5x5", "base", 1, [40, 30, 25, 99.0], iterations=1)  # interrupted
+    res = report(tmp_path, tmp_path / "rep", [study], plots=False)
+    assert res["tables"]["synthetic"][("fc-5x5", "base")] == pytest.approx((20.0, 20.0, 20.0, 1))
+    assert res["claims"][0]["verdict"] == "incomplete"
+    assert "20.00 [20.00, 20.00] (1/3 seeds)" in (tmp_path / "rep" / "report.md").read_text()
+
+
+def test_report_refuses_a_run_of_another_configuration(tmp_path):
+    study = _study()
+    d = fake_run(tmp_path, study, "fc-5x5", "ours", 0, [40, 30, 20, 10.0])
+    cfg = json.loads((d / "config.json").read_text())
+    cfg["lr"] = 0.5
+    (d / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(InputError, match=r"another configuration: lr 0.5 \(wanted 0.001\)"):
+        report(tmp_path, tmp_path / "rep", [study], plots=False)
+    with pytest.raises(InputError, match="another configuration"):
+        plan(study, tmp_path)
+    with pytest.raises(InputError, match="holds no study"):
+        report(tmp_path / "empty", None)
+
+
+def test_plan_skips_done_runs_resumes_interrupted_ones_and_groups_fresh_seeds(tmp_path):
+    study = _study()
+    fake_run(tmp_path, study, "fc-5x5", "ours", 0, [40, 30, 20, 10.0])  # done
+    ours = tmp_path / "fc-5x5" / "ours"
+    atomic_save({"seeds": [1, 2]}, ours / "checkpoints" / "group.pt")  # an interrupted group of seeds 1 and 2
+    solo = tmp_path / "fc-5x5" / "base" / "seed_2" / "checkpoints"
+    atomic_save({}, solo / "last.pt")  # an interrupted solo run of seed 2
+    p = plan(study, tmp_path)
+    assert p.done == [("fc-5x5", "ours", 0)] and p.runs_total == 9
+    tasks = {(t.arm, tuple(t.seeds)): (t.group, t.resume, t.out) for t in p.trials}
+    assert tasks == {
+        ("ours", (1, 2)): (True, True, ours),
+        ("base", (0, 1)): (True, False, tmp_path / "fc-5x5" / "base"),  # width 64: grouped
+        ("base", (2,)): (False, True, solo.parent),
+        ("twin", (0, 1, 2)): (True, False, tmp_path / "fc-5x5" / "twin"),
+    }
+    never = plan(Study(**{**study.__dict__, "group": "never"}), tmp_path)
+    assert all(len(t.seeds) == 1 or t.resume for t in never.trials)

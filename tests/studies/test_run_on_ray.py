@@ -1,0 +1,98 @@
+"""A tiny study (1 preset x 2 arms x 2 seeds) on a local Ray instance: killed mid-run (kill -9 of its whole
+process group), then run again: the finished arm is not recomputed, the interrupted one resumes from its
+checkpoint, and a failing arm is reported with its log without stopping the others."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray")
+
+STUDY = """
+name = "tiny"
+presets = ["pp-5x5"]
+seeds = [0, 1]
+[overrides]
+num_envs = 8
+frames_per_batch = 128
+eval_every = 1
+eval_episodes = 4
+demo_timesteps = 300
+segments_per_minibatch = 4
+checkpoint_every = 1
+[[arms]]
+name = "short"
+algo = "mixture"
+overrides = { iterations = 2 }
+[[arms]]
+name = "long"
+algo = "nc-ma-gail"
+overrides = { iterations = 12 }
+[[arms]]
+name = "broken"
+algo = "mixture"
+overrides = { iterations = 2, demos = "no-such-demos.td" }
+[[claims]]
+kind = "beats-all"
+arm = "short"
+against = ["long"]
+"""
+
+
+def _cmd(study, out):
+    return [sys.executable, "-m", "mixture.cli", "study", "run", str(study), "--out", str(out),
+            "--parallel", "1"]
+
+
+def _rows(path: Path) -> int:
+    return max(0, len(path.read_text().splitlines()) - 1) if path.exists() else 0
+
+
+def test_a_killed_study_resumes_without_recomputing_finished_runs(tmp_path):
+    study = tmp_path / "tiny.toml"
+    study.write_text(STUDY)
+    out = tmp_path / "out"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(_cmd(study, out), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, start_new_session=True)
+    long_metrics = out / "pp-5x5" / "long" / "seed_0" / "metrics.csv"
+    deadline = time.time() + 150
+    while _rows(long_metrics) < 4 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()[0]  # still running: the long arm is mid-way
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver, Ray and its workers
+    first = proc.communicate()[0]
+    assert "done pp-5x5/short seeds 0,1" in first, first
+    short = out / "pp-5x5" / "short"
+    stamps = {p: p.stat().st_mtime_ns for p in short.rglob("*") if p.is_file()}
+    assert not (out / "pp-5x5" / "long" / "seed_0" / "summary.json").exists()
+    time.sleep(1.0)
+
+    again = subprocess.run(_cmd(study, out), capture_output=True, text=True, env=env, timeout=240)
+    log = again.stdout + again.stderr
+    assert again.returncode == 1, log  # the broken arm failed (again): reported, not fatal to the others
+    assert "6 runs (1 presets x 3 arms x 2 seeds), 2 done" in log, log
+    assert "start pp-5x5/short" not in log  # finished: not recomputed
+    assert {p: p.stat().st_mtime_ns for p in short.rglob("*") if p.is_file()} == stamps
+    assert "start pp-5x5/long seeds 0,1 (resume" in log and "done pp-5x5/long seeds 0,1" in log
+    train_log = (out / "pp-5x5" / "long" / "train_seeds0-1.log").read_text()
+    assert "resumed from" in train_log and "at iteration 0" not in train_log
+    assert "FAILED pp-5x5/broken seeds 0,1" in log and "train_seeds0-1.log" in log
+    assert "no-such-demos.td" in (out / "pp-5x5" / "broken" / "train_seeds0-1.log").read_text()
+    for arm in ("short", "long"):
+        for seed in (0, 1):
+            summary = json.loads((out / "pp-5x5" / arm / f"seed_{seed}" / "summary.json").read_text())
+            assert summary["iterations"] == (2 if arm == "short" else 12)
+            assert _rows(out / "pp-5x5" / arm / f"seed_{seed}" / "metrics.csv") == summary["iterations"] + 1
+
+    rep = subprocess.run([sys.executable, "-m", "mixture.cli", "study", "report", str(out), "--no-plots"],
+                         capture_output=True, text=True, timeout=120)
+    assert rep.returncode == 0, rep.stderr
+    md = (out / "report" / "report.md").read_text()
+    assert "| pp-5x5 |" in md and "beats-all" in md

@@ -86,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fast", action="store_true", help="the fast profile: 256 envs, 16384 frames per "
                    "iteration, 128-segment minibatches (16x the paper's on 5x5, 4x elsewhere), 3x learning "
                    "rate, 2 threads, 1 PPO epoch on 5x5 (3 elsewhere); see docs/training.md; explicit flags "
-                   "win")
+                   "win; bc-dc, which trains offline, keeps the paper's settings)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--plot", default=None, help="also write the training curve to this PNG")
     p.set_defaults(func=cmd_train)

@@ -28,7 +28,7 @@ import numpy as np
 
 from mixture.errors import InputError
 from mixture.studies.registry import Claim, Study, study_from_dict
-from mixture.studies.runner import check_same_run, run_done, trial_config
+from mixture.studies.runner import check_same_run, run_done, total_iterations, trial_config
 from mixture.training.metrics import read_metrics
 from mixture.training.plot import BC_DC_REFERENCE, EXPERT_REFERENCE
 from mixture.training.stats import bootstrap_iqm, iqm_ci, iqm_diff_ci
@@ -151,7 +151,7 @@ def _panel(ax, study: Study, runs: dict, preset: str) -> None:
         n = min(len(r.values) for r in rs)
         frames = rs[0].frames[:n]
         lo, mid, hi = bootstrap_iqm(np.stack([r.values[:n] for r in rs]))
-        ax.plot(frames, mid, label=f"{arm.title} ({len(rs)})")
+        ax.plot(frames, mid, label=f"{arm.title} ({len(rs)} seed{'s' if len(rs) > 1 else ''})")
         if len(rs) > 1:
             ax.fill_between(frames, lo, hi, alpha=0.2)
         any_line = True
@@ -240,7 +240,11 @@ def report(out: str | Path, dest: str | Path | None = None, studies: list[Study]
         figures[study.figure or study.name].append(study)
         all_runs += [r for rs in runs.values() for r in rs]
         arms = study.arms
-        budget = f"{study.frames:,} frames" if study.frames else "the difficulty's default"
+        per = {}
+        for preset in study.presets:
+            cfg = trial_config(study, preset, study.arms[0], study.seeds[0], out)
+            per.setdefault(total_iterations(cfg) * cfg.frames_per_batch, []).append(preset)
+        budget = "; ".join(f"{f:,} frames ({', '.join(ps)})" for f, ps in per.items())
         lines += [f"## {study.name}", "", study.description or "", "",
                   f"profile `{study.profile}`, budget {budget} per run, seeds "
                   f"{', '.join(map(str, study.seeds))}", "",

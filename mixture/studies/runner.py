@@ -280,6 +280,14 @@ def record_study(study: Study, out: Path) -> Path:
                               if (c["kind"], c["arm"]) not in cnames] + list(data["claims"])
         except (OSError, ValueError):
             pass
+    from mixture.studies.registry import STUDIES
+
+    if study.name in STUDIES:  # the registry's order of presets and arms, whatever order they were run in
+        entry = STUDIES[study.name]
+        rank = {a.name: i for i, a in enumerate(entry.arms)}
+        data["arms"] = sorted(data["arms"], key=lambda a: rank.get(a["name"], len(rank)))
+        order = {p: i for i, p in enumerate(entry.presets)}
+        data["presets"] = sorted(data["presets"], key=lambda p: order.get(p, len(order)))
     atomic_write_text(json.dumps(data, indent=2, sort_keys=True), path)
     return path
 

@@ -236,8 +236,11 @@ FAST_LR_FACTOR = 3.0
 def fast_overrides(env: str, algo: str, overrides: dict) -> dict:
     """``overrides`` (``TrainConfig`` fields; ``None`` = not given) with the ``--fast`` profile filled in
     where a field was not given: :data:`FAST_PROFILE`, the difficulty's PPO epochs, minibatch factor, the
-    3x learning rate and, without ``frames`` or ``iterations``, the paper's frame budget."""
+    3x learning rate and, without ``frames`` or ``iterations``, the paper's frame budget. An offline method
+    (``bc-dc``: BC epochs over the demos, no env frames) keeps the paper's settings."""
     out = dict(overrides)
+    if not get_algorithm(algo).ppo:  # bc-dc trains offline on the demos: no env frames to batch differently
+        return out
     base = make_config(env, algo)
     profile = {**FAST_PROFILE, "ppo_epochs": FAST_PPO_EPOCHS[base.difficulty]}
     for k, v in profile.items():

@@ -69,6 +69,9 @@ def test_fast_profile_and_frames_apply_like_mixture_train(tmp_path):
     args = build_parser().parse_args(argv)
     cli_cfg, _ = config_from_args(args)
     assert identity(cfg) == identity(cli_cfg)
+    # bc-dc trains offline (BC epochs over the demos): the fast profile, a batching of env frames, keeps out
+    assert identity(_resolved(s, "fc-5x5", "bc-dc", tmp_path)) == identity(
+        _resolved(STUDIES["fig6-easy"], "fc-5x5", "bc-dc", tmp_path))
     small = select(STUDIES["fig6-easy"], frames=8192)
     assert _resolved(small, "pp-5x5", "mixture", tmp_path).frames == 8192
 

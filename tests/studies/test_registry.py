@@ -148,3 +148,17 @@ def test_unknown_study_and_selection_errors(tmp_path):
     assert [a.name for a in kept.arms] == ["mixture-no-mim"] and not kept.claims
     fig8 = STUDIES["fig8"]
     assert dataclasses.replace(kept, arms=fig8.arms, claims=fig8.claims) == fig8
+
+
+def test_cli_list_and_show(capsys, tmp_path):
+    from mixture.cli import main
+
+    assert main(["study", "list"]) == 0
+    listed = capsys.readouterr().out
+    assert all(name in listed for name in STUDIES)
+    assert main(["study", "show", "fig7", "--seeds", "0", "1", "--out", str(tmp_path)]) == 0
+    shown = capsys.readouterr().out
+    assert "discriminator=centralized" in shown and "bc=none" in shown
+    assert "0 of 18 runs done" in shown and "pp-5x5/decentralized-no-bc seeds 0,1 (new, group)" in shown
+    assert main(["study", "show", "fig7", "--arms", "mixed"]) == 2  # a typo: one line on stderr, status 2
+    assert "has no arm 'mixed'" in capsys.readouterr().err

@@ -91,10 +91,21 @@ def cmd_show(args) -> int:
     for c in study.claims:
         print(f"  claim {c.kind} ({c.arm}): {c.text}")
     if args.out:
+        from mixture.studies.runner import task_hours
+
         p = plan(study, args.out)
         print(f"in {args.out}: {len(p.done)} of {p.runs_total} runs done; tasks:")
+        known, unknown = 0.0, 0
         for t in p.trials:
-            print(f"  {t.name} ({'resume' if t.resume else 'new'}{', group' if t.group else ''})")
+            h = task_hours(p, t)
+            known += h or 0.0
+            unknown += h is None
+            est = f", ~{h:.1f} h (from this study's finished runs)" if h is not None else ""
+            print(f"  {t.name} ({'resume' if t.resume else 'new'}{', group' if t.group else ''}{est})")
+        if p.trials:
+            print(f"estimated compute left: {known:.1f} task-hours for {len(p.trials) - unknown} tasks"
+                  + (f"; {unknown} tasks without a finished run of their arm and difficulty to go by"
+                     if unknown else ""))
     return 0
 
 

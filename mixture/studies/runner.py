@@ -121,6 +121,11 @@ class Trial:
         return f"{self.preset}/{self.arm} seed{'s' if len(self.seeds) > 1 else ''} {seeds}"
 
     @property
+    def record(self) -> Path:
+        """The task's wall time over all its invocations (``{"seeds", "wall_s"}``), for estimates."""
+        return self.log.with_suffix(".json")
+
+    @property
     def log(self) -> Path:
         seeds = "-".join(map(str, self.seeds))
         return self.out / (f"train_seeds{seeds}.log" if self.group else "train.log")
@@ -215,7 +220,61 @@ def plan(study: Study, out: str | os.PathLike) -> Plan:
     return Plan(study, out, trials, done)
 
 
+def task_hours(p: Plan, t: Trial) -> float | None:
+    """Estimated wall hours of task ``t``: the training time of a finished run of the same arm at the same
+    difficulty under ``p.out`` (a group's time for a group of as many seeds), minus what a resumed task has
+    done; ``None`` without such a run."""
+    from mixture.training.config import difficulty_of
+
+    times = []
+    for preset, arm, seed in p.done:
+        if arm != t.arm or difficulty_of(preset) != difficulty_of(t.preset):
+            continue
+        arm_dir = p.out / preset / arm
+        records = [arm_dir / f"seed_{seed}" / "train.json", *arm_dir.glob("train_seeds*.json")]
+        for path in records:  # the task's wall time; else the run's training time (no setup, no evaluation)
+            try:
+                info = json.loads(path.read_text())
+            except (OSError, ValueError):
+                continue
+            if seed in info.get("seeds", []):
+                times.append(float(info["wall_s"]) * len(t.seeds) / len(info["seeds"]))
+                break
+        else:
+            try:
+                info = json.loads((arm_dir / f"seed_{seed}" / "summary.json").read_text())
+            except (OSError, ValueError):
+                continue
+            n = len(json.loads((arm_dir / "summary.json").read_text()).get("seeds", [seed])) if (
+                arm_dir / "summary.json").exists() else 1
+            times.append(float(info.get("train_time_s") or 0.0) * len(t.seeds) / n)
+    if not times:
+        return None
+    hours = sorted(times)[len(times) // 2] / 3600
+    if t.resume:
+        cfg = t.config
+        done_path = (t.out / f"seed_{t.seeds[0]}" if t.group else t.out) / "metrics.csv"
+        try:
+            done = max(0, len(done_path.read_text().splitlines()) - 2)
+            from mixture.training.config import TrainConfig
+
+            hours *= max(0.0, 1 - done / total_iterations(TrainConfig(**cfg)))
+        except OSError:
+            pass
+    return hours
+
+
 # ---------------------------------------------------------------------------------------------- a task
+def _add_wall_time(t: Trial, seconds: float) -> None:
+    from mixture.training.checkpoint import atomic_write_text
+
+    try:
+        before = json.loads(t.record.read_text()).get("wall_s", 0.0) if t.record.exists() else 0.0
+    except (OSError, ValueError):
+        before = 0.0
+    atomic_write_text(json.dumps({"seeds": t.seeds, "wall_s": before + seconds}), t.record)
+
+
 def execute_trial(trial: dict) -> dict:
     """Train one task (in a Ray worker, or in-process): output to the task's log, an exclusive lock on it
     (two processes never train the same runs), every exception caught and returned as a failure."""
@@ -243,7 +302,10 @@ def execute_trial(trial: dict) -> dict:
                       f"{'resume' if t.resume else 'start'})", flush=True)
                 trainer = Trainer(cfg, t.out, seeds=t.seeds if t.group else None,
                                   log=lambda *a: print(*a, flush=True))
-                summary = trainer.run(resume=t.resume or not t.group)
+                try:
+                    summary = trainer.run(resume=t.resume or not t.group)
+                finally:
+                    _add_wall_time(t, time.time() - start)
                 print(f"--- done in {time.time() - start:.0f} s", flush=True)
             except BaseException as err:  # noqa: BLE001 (a failed run is reported, never raised)
                 traceback.print_exc(file=log)

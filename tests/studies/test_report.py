@@ -140,3 +140,15 @@ def test_plan_skips_done_runs_resumes_interrupted_ones_and_groups_fresh_seeds(tm
     }
     never = plan(Study(**{**study.__dict__, "group": "never"}), tmp_path)
     assert all(len(t.seeds) == 1 or t.resume for t in never.trials)
+
+
+def test_a_task_is_estimated_from_the_wall_time_of_a_finished_run_of_its_arm(tmp_path):
+    from mixture.studies.runner import task_hours
+
+    study = _study()
+    d = fake_run(tmp_path, study, "fc-5x5", "ours", 0, [40, 30, 20, 10.0])
+    (d / "train.json").write_text(json.dumps({"seeds": [0], "wall_s": 1800.0}))  # a solo task: 0.5 h
+    p = plan(study, tmp_path)
+    hours = {(t.arm, tuple(t.seeds)): task_hours(p, t) for t in p.trials}
+    assert hours[("ours", (1, 2))] == pytest.approx(1.0)  # two seeds' worth
+    assert hours[("base", (0, 1, 2))] is None  # no finished run of that arm to go by

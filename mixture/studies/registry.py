@@ -41,7 +41,7 @@ GROUPING = ("auto", "always", "never")
 #: What a claim asserts about ``arm`` against each arm of ``against`` (lower steps-to-finish is better):
 #:   beats-all: its final IQM is lower than every other's (the 95 % CI of the difference excludes 0);
 #:   competitive: it is at most ``margin`` (a fraction of the other's IQM) worse than every other;
-#:   sample-efficiency: it reaches the level both runs reach (1.1x the worse final IQM) in fewer frames.
+#:   sample-efficiency: it reaches 1.1x its own final IQM in fewer frames (never reaching it: the budget).
 CLAIM_KINDS = ("beats-all", "competitive", "sample-efficiency")
 #: ``TrainConfig`` fields a study or an arm may not set: the runner sets them per trial.
 RESERVED = ("env", "algo", "seed", "out", "logger")
@@ -147,7 +147,8 @@ def _fig6(difficulty: str) -> Study:
     presets = tuple(f"{f}-{_SIZES[difficulty]}" for f in _FAMILIES)
     return Study(
         f"fig6-{difficulty}", presets, FIG6_ARMS, figure="fig6",
-        claims=(Claim("beats-all", "mixture", text="MixTURE outperforms all baselines at convergence"),),
+        claims=(Claim("beats-all", "mixture", text="MixTURE outperforms all baselines at convergence"),
+                Claim("sample-efficiency", "mixture", text="MixTURE has a lower sample complexity")),
         description=f"Fig. 6, {difficulty}: MixTURE vs NC MA-GAIL, MA-GAIL, MARL and BC+DC on the "
                     f"{_SIZES[difficulty]} presets")
 

@@ -11,9 +11,9 @@ Verdicts (``d`` = the other arm's IQM minus the claimed arm's, its 95 % percenti
 * **beats-all**: holds when every CI lies above 0, fails when any lies below 0, otherwise inconclusive.
 * **competitive** (margin ``m``): holds when every CI's lower end is above ``-m x`` the other arm's IQM (at
   most ``m`` worse, with 95 % confidence), fails when any CI's upper end is below it, else inconclusive.
-* **sample-efficiency**: per seed, the frames at which its curve first reaches the level ``1.1 x`` the worse
-  of the two arms' final IQMs (a run that never does counts its whole budget); ``d`` is on those frames,
-  judged as beats-all.
+* **sample-efficiency**: per seed, the frames at which its curve first reaches the level ``1.1 x`` the claimed
+  arm's final IQM (a run that never does counts its whole budget, so a baseline that never gets there is
+  slower); ``d`` is on those frames, judged as beats-all.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from mixture.training.stats import bootstrap_iqm, iqm_ci, iqm_diff_ci
 FIG6_ROWS = ("easy", "medium", "hard")
 FIG6_COLS = ("pp", "pcp", "fc")
 _SIZE = {"easy": "5x5", "medium": "10x10", "hard": "20x20"}
-#: A sample-efficiency level: this factor times the worse arm's final IQM.
+#: A sample-efficiency level: this factor times the claimed arm's final IQM.
 LEVEL_FACTOR = 1.1
 
 
@@ -109,8 +109,7 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
             verdicts.append("missing")
             continue
         if claim.kind == "sample-efficiency":
-            finals = [iqm_ci([r.final for r in rs])[0] for rs in (mine, theirs)]
-            level = LEVEL_FACTOR * max(finals)
+            level = LEVEL_FACTOR * iqm_ci([r.final for r in mine])[0]
             a = [frames_to_level(r, level) for r in theirs]
             b = [frames_to_level(r, level) for r in mine]
             d, lo, hi = iqm_diff_ci(a, b)

@@ -87,7 +87,7 @@ def test_report_tables_and_verdicts(tmp_path):
                         "ours beats twin": "inconclusive",
                         # ours - twin >= 10.0 - 10.7 = -0.7 on every resample, above -10 % x 11.0 = -1.1
                         "twin competitive": "holds",
-                        # every seed: 2000 vs 3000 frames to reach 1.1 x max(11.0, 10.6) = 12.1
+                        # every seed: 2000 vs 3000 frames to reach 1.1 x ours' final 11.0 = 12.1
                         "ours faster": "holds"}
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "11.00 [10.00, 12.00]" in md and "**fails**" in md

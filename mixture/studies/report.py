@@ -105,7 +105,7 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
     for other in others:
         theirs = runs.get((preset, other), [])
         if len(mine) < 2 or len(theirs) < 2:
-            details.append(f"{other}: {len(theirs)} vs {len(mine)} finished seeds (needs 2 each)")
+            details.append(f"{other}: {len(theirs)} finished seeds, {claim.arm}: {len(mine)} (needs 2 each)")
             verdicts.append("missing")
             continue
         if claim.kind == "sample-efficiency":

@@ -162,3 +162,10 @@ def test_cli_list_and_show(capsys, tmp_path):
     assert "0 of 18 runs done" in shown and "pp-5x5/decentralized-no-bc seeds 0,1 (new, group)" in shown
     assert main(["study", "show", "fig7", "--arms", "mixed"]) == 2  # a typo: one line on stderr, status 2
     assert "has no arm 'mixed'" in capsys.readouterr().err
+
+
+def test_the_example_study_file_is_valid():
+    from pathlib import Path
+
+    s = load_study(Path(__file__).parents[2] / "examples" / "study.toml")
+    assert s.arm("mim-1").overrides == {"mim_coef": 1.0} and len(s.claims) == 2

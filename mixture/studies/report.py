@@ -39,6 +39,14 @@ FIG6_COLS = ("pp", "pcp", "fc")
 _SIZE = {"easy": "5x5", "medium": "10x10", "hard": "20x20"}
 #: A sample-efficiency level: this factor times the claimed arm's final IQM.
 LEVEL_FACTOR = 1.1
+#: An arm whose final IQM is at least this fraction of the episode cap has not learned the task.
+CAP_FRACTION = 0.95
+
+
+def _cap(preset: str) -> int:
+    from mixture.envs.presets import resolve
+
+    return resolve(preset).max_steps
 
 
 @dataclass
@@ -127,7 +135,11 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
         else:
             v = "holds" if lo > 0 else "fails" if hi < 0 else "inconclusive"
         verdicts.append(v)
-        details.append(f"{other}: {what}, d = {d:+.2f} {unit} [{lo:+.2f}, {hi:+.2f}] -> {v}")
+        note = ""
+        cap = _cap(preset)
+        if min(iqm_ci([r.final for r in rs])[0] for rs in (mine, theirs)) >= CAP_FRACTION * cap:
+            note = f" (neither learned: both within {1 - CAP_FRACTION:.0%} of the {cap}-step cap)"
+        details.append(f"{other}: {what}, d = {d:+.2f} {unit} [{lo:+.2f}, {hi:+.2f}] -> {v}{note}")
     if "missing" in verdicts:
         anything = mine or any(runs.get((preset, o)) for o in others)
         verdict = "incomplete" if anything else "not run"

@@ -91,6 +91,7 @@ def test_report_tables_and_verdicts(tmp_path):
                         "ours faster": "holds"}
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "11.00 [10.00, 12.00]" in md and "**fails**" in md
+    assert "neither learned" not in md
     assert (tmp_path / "rep" / "synthetic.png").stat().st_size > 10_000
     rows = list(csv.DictReader(open(tmp_path / "rep" / "runs.csv")))
     assert len(rows) == 9 and {r["arm"] for r in rows} == {"ours", "base", "twin"}
@@ -152,3 +153,14 @@ def test_a_task_is_estimated_from_the_wall_time_of_a_finished_run_of_its_arm(tmp
     hours = {(t.arm, tuple(t.seeds)): task_hours(p, t) for t in p.trials}
     assert hours[("ours", (1, 2))] == pytest.approx(1.0)  # two seeds' worth
     assert hours[("base", (0, 1, 2))] is None  # no finished run of that arm to go by
+
+
+def test_a_comparison_of_two_arms_that_never_learned_says_so(tmp_path):
+    study = _study((Claim("competitive", "ours", ("base",)),))
+    for seed in range(3):
+        fake_run(tmp_path, study, "fc-5x5", "ours", seed, [80.0, 79.0, 78.0, 78.0 + seed / 2])
+        fake_run(tmp_path, study, "fc-5x5", "base", seed, [80.0, 79.5, 79.0, 79.0 - seed / 2])
+    res = report(tmp_path, tmp_path / "rep", [study], plots=False)
+    assert res["claims"][0]["verdict"] == "holds"  # within 10 %, as the definition says ...
+    # ... vacuously, and the details say so
+    assert "neither learned: both within 5% of the 80-step cap" in res["claims"][0]["details"][0]

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mixture.algorithms import get_algorithm
 from mixture.errors import InputError
 from mixture.studies.registry import Claim, Study, study_from_dict
 from mixture.studies.runner import check_same_run, run_done, total_iterations, trial_config
@@ -116,6 +117,10 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
             details.append(f"{other}: {len(theirs)} finished seeds, {claim.arm}: {len(mine)} (needs 2 each)")
             verdicts.append("missing")
             continue
+        offline = not get_algorithm(study.arm(other).algo).ppo
+        if claim.kind == "sample-efficiency" and offline:  # trains on the demos only: no env frames to count
+            details.append(f"{other}: an offline method (no env frames), not compared")
+            continue
         if claim.kind == "sample-efficiency":
             level = LEVEL_FACTOR * iqm_ci([r.final for r in mine])[0]
             a = [frames_to_level(r, level) for r in theirs]
@@ -123,12 +128,14 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
             d, lo, hi = iqm_diff_ci(a, b)
             unit = "frames"
             what = f"frames to reach {level:.2f}: {iqm_ci(b)[0]:,.0f} vs {iqm_ci(a)[0]:,.0f}"
+            fmt = "{:+,.0f}"
         else:
             a = [r.final for r in theirs]
             b = [r.final for r in mine]
             d, lo, hi = iqm_diff_ci(a, b)
             unit = "steps"
             what = f"final {iqm_ci(b)[0]:.2f} vs {iqm_ci(a)[0]:.2f}"
+            fmt = "{:+.2f}"
         if claim.kind == "competitive":
             bound = -claim.margin * iqm_ci(a)[0]
             v = "holds" if lo > bound else "fails" if hi < bound else "inconclusive"
@@ -139,7 +146,10 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
         cap = _cap(preset)
         if min(iqm_ci([r.final for r in rs])[0] for rs in (mine, theirs)) >= CAP_FRACTION * cap:
             note = f" (neither learned: both within {1 - CAP_FRACTION:.0%} of the {cap}-step cap)"
-        details.append(f"{other}: {what}, d = {d:+.2f} {unit} [{lo:+.2f}, {hi:+.2f}] -> {v}{note}")
+        details.append(f"{other}: {what}, d = {fmt.format(d)} {unit} [{fmt.format(lo)}, {fmt.format(hi)}] -> "
+                       f"{v}{note}")
+    if not verdicts:
+        return {"verdict": "not applicable", "details": details}
     if "missing" in verdicts:
         anything = mine or any(runs.get((preset, o)) for o in others)
         verdict = "incomplete" if anything else "not run"
@@ -158,6 +168,12 @@ def _panel(ax, study: Study, runs: dict, preset: str) -> None:
     for arm in study.arms:
         rs = runs.get((preset, arm.name), [])
         if not rs:
+            continue
+        if not get_algorithm(arm.algo).ppo:  # offline (BC epochs, no env frames): its final IQM as a line
+            point = iqm_ci([r.final for r in rs])[0]
+            ax.axhline(point, ls="-.", lw=1.2, color="tab:brown",
+                       label=f"{arm.title}, final ({len(rs)} seed{'s' if len(rs) > 1 else ''}; offline)")
+            any_line = True
             continue
         n = min(len(r.values) for r in rs)
         frames = rs[0].frames[:n]

@@ -164,3 +164,18 @@ def test_a_comparison_of_two_arms_that_never_learned_says_so(tmp_path):
     assert res["claims"][0]["verdict"] == "holds"  # within 10 %, as the definition says ...
     # ... vacuously, and the details say so
     assert "neither learned: both within 5% of the 80-step cap" in res["claims"][0]["details"][0]
+
+
+def test_sample_efficiency_does_not_compare_an_offline_method(tmp_path):
+    arms = (Arm("ours", "mixture"), Arm("bcdc", "bc-dc"))
+    study = Study("synthetic", ("fc-5x5",), arms, seeds=(0, 1), overrides={"iterations": 3},
+                  claims=(Claim("sample-efficiency", "ours", ("bcdc",)),
+                          Claim("beats-all", "ours", ("bcdc",))))
+    for seed in range(2):
+        fake_run(tmp_path, study, "fc-5x5", "ours", seed, [40.0, 20.0, 12.0, 10.0])
+        fake_run(tmp_path, study, "fc-5x5", "bcdc", seed, [40.0, 20.0, 15.0, 14.0 + seed])
+    res = report(tmp_path, tmp_path / "rep", [study])
+    by_kind = {c["kind"]: c for c in res["claims"]}
+    assert by_kind["sample-efficiency"]["verdict"] == "not applicable"
+    assert "offline method" in by_kind["sample-efficiency"]["details"][0]
+    assert by_kind["beats-all"]["verdict"] == "holds"  # 10.0 vs 14.5: final values compare as usual

@@ -17,7 +17,8 @@ its last checkpoint, so rerunning the same command continues the study):
    ``--width`` / ... reduce them.
 4. **evaluation** — the best checkpoint of every run on ``--eval-episodes`` episodes of the training preset
    (``fc-human-*``: 80-step cap, a failure counts 80); per run mean ± 95 % normal CI over episodes, per
-   (level, condition, method) the IQM across seeds with a percentile-bootstrap 95 % CI (mixture.training.stats).
+   (level, condition, method) the IQM across seeds with a percentile-bootstrap 95 % CI
+   (mixture.training.stats).
 
 Results: ``OUT/results.json`` and ``OUT/results.md`` (a table). Reproduce / continue::
 

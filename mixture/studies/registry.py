@@ -239,6 +239,19 @@ def _unknown(kind: str, data: dict, allowed: set, where: str) -> None:
                          f"allowed: {', '.join(sorted(allowed))}")
 
 
+def _tables(data: dict, key: str, fields: set, required: tuple[str, str], where: str) -> list[dict]:
+    """``data[key]`` checked as a list of tables with only ``fields`` and the two ``required`` ones."""
+    items = data.get(key, [])
+    for i, item in enumerate(items if isinstance(items, list) else [None]):
+        if not isinstance(item, dict):
+            raise InputError(f"{where}: {key} must be a list of tables with fields "
+                             f"{', '.join(sorted(fields))}")
+        _unknown(f"{key}[{i}]", item, fields, where)
+        if any(r not in item for r in required):
+            raise InputError(f"{where}: {key}[{i}] needs {required[0]} and {required[1]}")
+    return items
+
+
 def study_from_dict(data: dict, where: str = "study") -> Study:
     """A validated :class:`Study` from plain data (a parsed file or ``Study.to_dict()``)."""
     if not isinstance(data, dict):
@@ -248,25 +261,11 @@ def study_from_dict(data: dict, where: str = "study") -> Study:
     for req in ("name", "presets", "arms"):
         if req not in data:
             raise InputError(f"{where}: missing field {req!r} (a study needs name, presets and arms)")
-    arms = []
-    for i, a in enumerate(data["arms"] if isinstance(data["arms"], list) else [None]):
-        if not isinstance(a, dict):
-            raise InputError(f"{where}: arms must be a list of tables with fields "
-                             f"{', '.join(sorted(_ARM_FIELDS))}")
-        _unknown(f"arms[{i}]", a, _ARM_FIELDS, where)
-        if "name" not in a or "algo" not in a:
-            raise InputError(f"{where}: arms[{i}] needs name and algo")
-        arms.append(Arm(a["name"], a["algo"], dict(a.get("overrides", {})), a.get("label", "")))
-    claims = []
-    for i, c in enumerate(data.get("claims", [])):
-        if not isinstance(c, dict):
-            raise InputError(f"{where}: claims must be a list of tables with fields "
-                             f"{', '.join(sorted(_CLAIM_FIELDS))}")
-        _unknown(f"claims[{i}]", c, _CLAIM_FIELDS, where)
-        if "kind" not in c or "arm" not in c:
-            raise InputError(f"{where}: claims[{i}] needs kind and arm")
-        claims.append(Claim(c["kind"], c["arm"], tuple(c.get("against", ())), tuple(c.get("presets", ())),
-                            float(c.get("margin", 0.1)), c.get("text", "")))
+    arms = [Arm(a["name"], a["algo"], dict(a.get("overrides", {})), a.get("label", ""))
+            for a in _tables(data, "arms", _ARM_FIELDS, ("name", "algo"), where)]
+    claims = [Claim(c["kind"], c["arm"], tuple(c.get("against", ())), tuple(c.get("presets", ())),
+                    float(c.get("margin", 0.1)), c.get("text", ""))
+              for c in _tables(data, "claims", _CLAIM_FIELDS, ("kind", "arm"), where)]
     kw = {k: v for k, v in data.items() if k not in ("arms", "claims")}
     for k in ("presets", "seeds"):
         if k in kw:

@@ -32,7 +32,7 @@ from mixture.studies.registry import Claim, Study, study_from_dict
 from mixture.studies.runner import check_same_run, run_done, total_iterations, trial_config
 from mixture.training.metrics import read_metrics
 from mixture.training.plot import BC_DC_REFERENCE, EXPERT_REFERENCE
-from mixture.training.stats import bootstrap_iqm, iqm_ci, iqm_diff_ci
+from mixture.training.stats import bootstrap_iqm, iqm, iqm_ci, iqm_diff_ci
 
 #: Fig. 6's layout: rows (difficulties) x columns (families).
 FIG6_ROWS = ("easy", "medium", "hard")
@@ -122,29 +122,29 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
             details.append(f"{other}: an offline method (no env frames), not compared")
             continue
         if claim.kind == "sample-efficiency":
-            level = LEVEL_FACTOR * iqm_ci([r.final for r in mine])[0]
+            level = LEVEL_FACTOR * iqm([r.final for r in mine])
             a = [frames_to_level(r, level) for r in theirs]
             b = [frames_to_level(r, level) for r in mine]
             d, lo, hi = iqm_diff_ci(a, b)
             unit = "frames"
-            what = f"frames to reach {level:.2f}: {iqm_ci(b)[0]:,.0f} vs {iqm_ci(a)[0]:,.0f}"
+            what = f"frames to reach {level:.2f}: {iqm(b):,.0f} vs {iqm(a):,.0f}"
             fmt = "{:+,.0f}"
         else:
             a = [r.final for r in theirs]
             b = [r.final for r in mine]
             d, lo, hi = iqm_diff_ci(a, b)
             unit = "steps"
-            what = f"final {iqm_ci(b)[0]:.2f} vs {iqm_ci(a)[0]:.2f}"
+            what = f"final {iqm(b):.2f} vs {iqm(a):.2f}"
             fmt = "{:+.2f}"
         if claim.kind == "competitive":
-            bound = -claim.margin * iqm_ci(a)[0]
+            bound = -claim.margin * iqm(a)
             v = "holds" if lo > bound else "fails" if hi < bound else "inconclusive"
         else:
             v = "holds" if lo > 0 else "fails" if hi < 0 else "inconclusive"
         verdicts.append(v)
         note = ""
         cap = _cap(preset)
-        if min(iqm_ci([r.final for r in rs])[0] for rs in (mine, theirs)) >= CAP_FRACTION * cap:
+        if min(iqm([r.final for r in rs]) for rs in (mine, theirs)) >= CAP_FRACTION * cap:
             note = f" (neither learned: both within {1 - CAP_FRACTION:.0%} of the {cap}-step cap)"
         details.append(f"{other}: {what}, d = {fmt.format(d)} {unit} [{fmt.format(lo)}, {fmt.format(hi)}] -> "
                        f"{v}{note}")
@@ -170,7 +170,7 @@ def _panel(ax, study: Study, runs: dict, preset: str) -> None:
         if not rs:
             continue
         if not get_algorithm(arm.algo).ppo:  # offline (BC epochs, no env frames): its final IQM as a line
-            point = iqm_ci([r.final for r in rs])[0]
+            point = iqm([r.final for r in rs])
             ax.axhline(point, ls="-.", lw=1.2, color="tab:brown",
                        label=f"{arm.title}, final ({len(rs)} seed{'s' if len(rs) > 1 else ''}; offline)")
             any_line = True

@@ -73,7 +73,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_show(args) -> int:
-    from mixture.studies.runner import identity, plan, total_iterations, trial_config
+    from mixture.studies.runner import identity, plan, total_iterations, trial_config, trial_profile
 
     study = _study(args)
     print(f"{study.name}: {study.description}")
@@ -85,8 +85,8 @@ def cmd_show(args) -> int:
             keys = ("lr", "bc", "bc_coef", "discriminator", "comm", "mim_coef", "width", "num_envs",
                     "segments_per_minibatch", "ppo_epochs")
             ident = identity(cfg)
-            print(f"  {preset:10s} {arm.name:22s} {total_iterations(cfg)} it x {cfg.frames_per_batch} "
-                  "frames; "
+            print(f"  {preset:10s} {arm.name:22s} {trial_profile(study, preset, arm):5s} "
+                  f"{total_iterations(cfg)} it x {cfg.frames_per_batch} frames; "
                   + " ".join(f"{k}={ident[k]}" for k in keys))
     for c in study.claims:
         print(f"  claim {c.kind} ({c.arm}): {c.text}")

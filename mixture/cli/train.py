@@ -151,6 +151,16 @@ def cmd_train(args) -> int:
     from mixture.training.trainer import Trainer
 
     cfg, out = config_from_args(args)
+    if args.fast:
+        from mixture.training.config import fast_validated
+
+        if not fast_validated(cfg):
+            import sys
+
+            print(f"warning: --fast is validated only for methods with online BC; {cfg.algo} with bc "
+                  f"{cfg.bc!r} learns from its reward alone, which --fast under-trains (fc-5x5, MixTURE "
+                  "without BC: 77.4 steps against the paper profile's learning; "
+                  "docs/investigations/gail-firecommander.md)", file=sys.stderr)
     seeds = args.seeds if args.seeds and len(args.seeds) > 1 else None
     ckpt = out / "checkpoints" / ("group.pt" if seeds else "last.pt")
     if ckpt.exists() and not args.resume:

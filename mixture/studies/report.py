@@ -29,7 +29,7 @@ import numpy as np
 from mixture.algorithms import get_algorithm
 from mixture.errors import InputError
 from mixture.studies.registry import Claim, Study, study_from_dict
-from mixture.studies.runner import check_same_run, run_done, total_iterations, trial_config
+from mixture.studies.runner import check_same_run, run_done, total_iterations, trial_config, trial_profile
 from mixture.training.metrics import read_metrics
 from mixture.training.plot import BC_DC_REFERENCE, EXPERT_REFERENCE
 from mixture.training.stats import bootstrap_iqm, iqm, iqm_ci, iqm_diff_ci
@@ -272,8 +272,13 @@ def report(out: str | Path, dest: str | Path | None = None, studies: list[Study]
             cfg = trial_config(study, preset, study.arms[0], study.seeds[0], out)
             per.setdefault(total_iterations(cfg) * cfg.frames_per_batch, []).append(preset)
         budget = "; ".join(f"{f:,} frames ({', '.join(ps)})" for f, ps in per.items())
+        profile = f"profile `{study.profile}`"
+        paper = [a.title for a in arms if any(trial_profile(study, p, a) == "paper" for p in study.presets)]
+        if study.profile == "fast" and paper:
+            profile += (f" (the paper profile for {', '.join(paper)}: `--fast` is validated only for methods "
+                        "with online BC, docs/studies.md#profiles)")
         lines += [f"## {study.name}", "", study.description or "", "",
-                  f"profile `{study.profile}`, budget {budget} per run, seeds "
+                  f"{profile}, budget {budget} per run, seeds "
                   f"{', '.join(map(str, study.seeds))}", "",
                   "| preset | " + " | ".join(a.title for a in arms)
                   + " | expert (Table 3) | BC+DC (original) |",

@@ -37,16 +37,30 @@ NOT_IDENTITY = ("out", "seed", "threads", "logger")
 def trial_config(study: Study, preset: str, arm: Arm, seed: int, out: Path):
     """The ``TrainConfig`` of one run of ``study``: ``mixture train --env preset --algo arm.algo`` with the
     study's and the arm's overrides, the study's budget and threads, and its profile (``fast``: the
-    ``--fast`` fields not set explicitly)."""
-    from mixture.training.config import fast_overrides, make_config
+    ``--fast`` fields not set explicitly, for the arms where ``--fast`` is validated,
+    :func:`~mixture.training.config.fast_validated`; the others keep the paper profile)."""
+    from mixture.training.config import make_config
 
     overrides = {**study.overrides, **arm.overrides}
     if study.frames is not None and "frames" not in overrides and "iterations" not in overrides:
         overrides["frames"] = study.frames
     overrides.setdefault("threads", study.threads)
-    if study.profile == "fast":
+    if trial_profile(study, preset, arm) == "fast":
+        from mixture.training.config import fast_overrides
+
         overrides = fast_overrides(preset, arm.algo, overrides)
     return make_config(preset, arm.algo, seed=seed, out=str(out), **overrides)
+
+
+def trial_profile(study: Study, preset: str, arm: Arm) -> str:
+    """The profile ``arm`` runs at on ``preset``: ``paper``, or ``fast`` where the study asks for it and
+    ``--fast`` is validated for the arm (online BC, or an offline method; docs/studies.md#profiles)."""
+    from mixture.training.config import fast_validated, make_config
+
+    if study.profile != "fast":
+        return "paper"
+    return "fast" if fast_validated(make_config(preset, arm.algo, **{**study.overrides, **arm.overrides})) \
+        else "paper"
 
 
 def total_iterations(cfg) -> int:

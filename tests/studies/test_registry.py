@@ -7,7 +7,7 @@ import pytest
 
 from mixture.errors import InputError
 from mixture.studies import STUDIES, get_study, load_study, select, trial_config
-from mixture.studies.runner import identity
+from mixture.studies.runner import identity, trial_profile
 
 
 @pytest.mark.parametrize("name", list(STUDIES))
@@ -64,16 +64,52 @@ def test_fast_profile_and_frames_apply_like_mixture_train(tmp_path):
     from mixture.cli.train import config_from_args
 
     s = select(STUDIES["fig6-easy"], profile="fast")
-    cfg = _resolved(s, "pcp-5x5", "marl", tmp_path)
-    argv = ["train", "--env", "pcp-5x5", "--algo", "marl", "--fast", "--threads", "1"]
+    cfg = _resolved(s, "pcp-5x5", "mixture", tmp_path)
+    argv = ["train", "--env", "pcp-5x5", "--algo", "mixture", "--fast", "--threads", "1"]
     args = build_parser().parse_args(argv)
     cli_cfg, _ = config_from_args(args)
     assert identity(cfg) == identity(cli_cfg)
+    assert (cfg.num_envs, cfg.frames_per_batch, cfg.ppo_epochs) == (256, 16384, 1)  # the fast profile
     # bc-dc trains offline (BC epochs over the demos): the fast profile, a batching of env frames, keeps out
     assert identity(_resolved(s, "fc-5x5", "bc-dc", tmp_path)) == identity(
         _resolved(STUDIES["fig6-easy"], "fc-5x5", "bc-dc", tmp_path))
     small = select(STUDIES["fig6-easy"], frames=8192)
     assert _resolved(small, "pp-5x5", "mixture", tmp_path).frames == 8192
+
+
+@pytest.mark.parametrize("study,arm", [("fig6-easy", "marl"), ("fig6-easy", "ma-gail"),
+                                       ("fig7", "centralized-no-bc"), ("fig9", "mixture-no-bc"),
+                                       ("fig9", "mixture-bc-pretrain")])
+def test_fast_study_keeps_the_paper_profile_where_fast_is_not_validated(tmp_path, study, arm):
+    # --fast under-trains methods that learn from their reward alone (no online BC): a fast study runs them
+    # exactly as the paper-profile study does, and says so
+    fast, paper = select(STUDIES[study], profile="fast"), select(STUDIES[study], profile="paper")
+    cfg = _resolved(fast, "fc-5x5", arm, tmp_path)
+    assert identity(cfg) == identity(_resolved(paper, "fc-5x5", arm, tmp_path))
+    assert (cfg.num_envs, cfg.frames_per_batch, cfg.ppo_epochs) == (64, 4096, 3)
+    assert trial_profile(fast, "fc-5x5", fast.arm(arm)) == "paper"
+    if study != "fig7":  # fig7 has no online-BC arm; elsewhere MixTURE keeps --fast
+        assert trial_profile(fast, "fc-5x5", fast.arm("mixture")) == "fast"
+
+
+def test_train_fast_warns_where_it_is_not_validated(capsys, monkeypatch, tmp_path):
+    from mixture.cli import build_parser
+    from mixture.cli.train import cmd_train
+
+    class Stop(Exception):
+        pass
+
+    def stop(*a, **k):
+        raise Stop
+
+    monkeypatch.setattr("mixture.training.trainer.Trainer", stop)
+    for bc, warned in (("none", True), ("online", False)):
+        args = build_parser().parse_args(["train", "--env", "fc-5x5", "--algo", "mixture", "--bc", bc,
+                                          "--fast", "--out", str(tmp_path / bc)])
+        with pytest.raises(Stop):
+            cmd_train(args)
+        err = capsys.readouterr().err
+        assert ("--fast is validated only for methods with online BC" in err) is warned, err
 
 
 def _write(tmp_path, text, name="s.toml"):

@@ -159,7 +159,7 @@ def cmd_train(args) -> int:
 
             print(f"warning: --fast is validated only for methods with online BC; {cfg.algo} with bc "
                   f"{cfg.bc!r} learns from its reward alone, which --fast under-trains (fc-5x5, MixTURE "
-                  "without BC: 77.4 steps against the paper profile's learning; "
+                  "without BC: 77.4 steps under --fast, 20.99 at the paper profile; "
                   "docs/investigations/gail-firecommander.md)", file=sys.stderr)
     seeds = args.seeds if args.seeds and len(args.seeds) > 1 else None
     ckpt = out / "checkpoints" / ("group.pt" if seeds else "last.pt")

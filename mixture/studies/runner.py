@@ -39,15 +39,13 @@ def trial_config(study: Study, preset: str, arm: Arm, seed: int, out: Path):
     study's and the arm's overrides, the study's budget and threads, and its profile (``fast``: the
     ``--fast`` fields not set explicitly, for the arms where ``--fast`` is validated,
     :func:`~mixture.training.config.fast_validated`; the others keep the paper profile)."""
-    from mixture.training.config import make_config
+    from mixture.training.config import fast_overrides, make_config
 
     overrides = {**study.overrides, **arm.overrides}
     if study.frames is not None and "frames" not in overrides and "iterations" not in overrides:
         overrides["frames"] = study.frames
     overrides.setdefault("threads", study.threads)
     if trial_profile(study, preset, arm) == "fast":
-        from mixture.training.config import fast_overrides
-
         overrides = fast_overrides(preset, arm.algo, overrides)
     return make_config(preset, arm.algo, seed=seed, out=str(out), **overrides)
 

@@ -237,7 +237,7 @@ def fast_validated(cfg: TrainConfig) -> bool:
     """Whether ``--fast`` is known to end where the paper profile does for a run like ``cfg``: methods trained
     with online BC (MixTURE: docs/training.md), and offline methods, which ``--fast`` leaves unchanged. A
     method that learns from its reward alone (GAIL or the env reward, no online BC) is not: MixTURE without
-    BC on fc-5x5 ends at 77.4 steps under ``--fast`` (3 seeds) and learns under the paper profile
+    BC on fc-5x5 ends at 77.4 steps under ``--fast`` (3 seeds) and at 20.99 under the paper profile (seed 0)
     (docs/investigations/gail-firecommander.md). ``--fast`` takes 48x fewer gradient steps per frame on the
     5x5 presets, which BC's supervised signal survives and RL from scratch does not."""
     return not get_algorithm(cfg.algo).ppo or cfg.bc == "online"

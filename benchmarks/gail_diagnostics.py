@@ -14,6 +14,10 @@ class, keeping everything else fixed. Per class it prints:
 * ``top-1``: share of samples where the expert's own action gets the highest D (chance: 1 / n_actions).
 
 With env messages (``ma-gail``) only the move / douse action is replaced; the message stays the expert's.
+The action is set for every agent of the class at once. For the decentralized and mixed discriminators,
+whose agent-i logit reads only ``a_i``, that is each agent's action in turn. For the centralized one,
+whose single logit reads every action, it is the whole class's; the two coincide for a class of one agent
+(the action agent of fc-5x5).
 
 Usage::
 

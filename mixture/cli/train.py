@@ -79,6 +79,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bc", choices=["online", "offline", "none"], default=None)
     for name, type_, help_ in OVERRIDE_FLAGS:
         p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=type_, default=None, help=help_)
+    p.add_argument("--env-override", action="append", type=env_override, default=None, metavar="KEY=VALUE",
+                   dest="env_override", help="an env override of `mixture.envs.make` (repeatable), e.g. "
+                   "n_fires=2, max_steps=100, own_cell_fire=true (the fc-10x10 oracle diagnostic); saved in "
+                   "config.json, used by the demonstrations (cached per override) and by `mixture eval`")
     p.add_argument("--max-grad-norm", type=grad_norm, default=None, help="clip the policy / critic "
                    "gradient norm at this value (5.0, the paper's Table 4), or 'none' (the original's "
                    "medium / hard runs)")
@@ -104,6 +108,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("run_dirs", nargs="+")
     pl.add_argument("--out", required=True, help="PNG file")
     pl.set_defaults(func=cmd_plot)
+
+
+def env_override(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` -> ``(key, value)``: ``true`` / ``false`` -> bool, ``none`` -> None, else an int."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. n_fires=2), got {text!r}")
+    low = raw.strip().lower()
+    if low in ("true", "false"):
+        return key.strip(), low == "true"
+    if low == "none":
+        return key.strip(), None
+    try:
+        return key.strip(), int(raw)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{key}: expected an integer, true, false or none, got {raw!r}") \
+            from None
 
 
 def preset_of_demos(demos: str | None) -> str:
@@ -143,6 +164,8 @@ def config_from_args(args):
     given = {k: v for k, v in overrides.items() if v is not None}  # None: the flag was not given
     if args.max_grad_norm == "none":
         given["max_grad_norm"] = None  # no clipping
+    if getattr(args, "env_override", None):
+        given["env_overrides"] = dict(args.env_override)
     cfg = make_config(args.env, args.algo, seed=args.seed, **given)
     return cfg, out
 

@@ -59,7 +59,9 @@ EPISODE_KEY = ("collector", "traj_ids")
 META_ATTR = "mixture_meta"
 #: Env-config fields ``load_demos`` compares, in the order it reports mismatches.
 CONFIG_FIELDS = ("family", "teams", "map_size", "vision", "n_targets", "max_steps",
-                 "fire_propagation_period", "comm_size", "null_message")
+                 "fire_propagation_period", "comm_size", "null_message", "own_cell_fire")
+#: The value a field has in metadata written before the field existed.
+_FIELD_DEFAULTS = {"own_cell_fire": False}
 
 __all__ = ["EPISODE_KEY", "FORMAT_VERSION", "DatasetError", "check_layout", "demo_metadata",
            "episode_lengths", "generate_demos", "load_demos", "save_demos"]
@@ -498,7 +500,8 @@ def check_compatible(meta: dict, td: TensorDictBase | None, env, *, ignore=(), w
     """Raise :class:`DatasetError` listing every way a dataset does not fit ``env``.
 
     Compares the preset family and every env-config field (``teams``, ``map_size``, ``vision``,
-    ``n_targets``, ``max_steps``, ``fire_propagation_period``, ``comm_size``, ``null_message``) minus
+    ``n_targets``, ``max_steps``, ``fire_propagation_period``, ``comm_size``, ``null_message``,
+    ``own_cell_fire``) minus
     ``ignore``, and the observation layout: ``(g, "observation")`` width against ``cfg.obs_dim(g)`` and the
     env's observation spec.
     """
@@ -514,7 +517,8 @@ def check_compatible(meta: dict, td: TensorDictBase | None, env, *, ignore=(), w
     for field in CONFIG_FIELDS:
         if field in ignore:
             continue
-        if theirs.get(field) != mine.get(field):
+        default = _FIELD_DEFAULTS.get(field)
+        if theirs.get(field, default) != mine.get(field, default):
             name = "team" if field == "teams" else field
             if field == "family":
                 name = f"preset family (dataset preset {meta.get('preset')!r})"

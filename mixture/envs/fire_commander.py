@@ -35,9 +35,10 @@ class FireCommanderEnv(GridEnv):
 
     Groups ``perception`` (observation ``[pos(2), vision(4*(2v+1)^2)]``, channels: perception agents,
     action agents, burning cells, boundary; actions 0-3 move, 4 stay) and ``action`` (observation ``pos``;
-    actions 0-3 move, 4 stay, 5 extinguish). Step order: perception agents move, action agents move or
-    douse the cell they stand on (a cell set on fire by this step's spread can be doused only next step),
-    then the fire spreads. Success: no burning cell is left after the spread.
+    actions 0-3 move, 4 stay, 5 extinguish; with the diagnostic ``own_cell_fire`` override
+    ``[pos(2), burning(1)]``, whether its own cell burns). Step order: perception agents move, action
+    agents move or douse the cell they stand on (a cell set on fire by this step's spread can be doused only
+    next step), then the fire spreads. Success: no burning cell is left after the spread.
 
     Env reward (MARL baseline): every agent ``-0.1 * |burning cells before the step|``; an action agent that
     deletes a front gets +10, and every perception agent gets +10 when any front is deleted.
@@ -74,6 +75,14 @@ class FireCommanderEnv(GridEnv):
     def _extra_obs(self, rows=None) -> dict:
         return {"num_extinguished": self._sel(self.num_extinguished, rows).unsqueeze(-1).clone(),
                 "num_burning": self._burning(rows) if rows is not None else self._burning().clone()}
+
+    def _observations(self, state: torch.Tensor, rows: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        out = super()._observations(state, rows)
+        if self.config.own_cell_fire:  # the oracle diagnostic: [R, n_action, 3] = [pos(2), burning(1)]
+            s, e = self.slices["action"]
+            burning = self._sel(self.target, rows).gather(1, self._cells_of(rows)[:, s:e])
+            out["action"] = torch.cat([out["action"], burning.unsqueeze(-1).to(torch.float32)], dim=-1)
+        return out
 
     # ------------------------------------------------------------------ reset
     def _reset_envs(self, idx: torch.Tensor) -> None:

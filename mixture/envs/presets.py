@@ -37,6 +37,10 @@ class EnvConfig:
     ``teams`` maps group name -> number of agents, in env order (sensing group first).
     ``n_targets`` is the number of prey (PP/PCP) or of initial fires (FC).
     ``fire_propagation_period`` is SimpleFireCommander's spread period (``None``: fire never spreads).
+    ``own_cell_fire`` (FireCommander only, a diagnostic, not the paper's env): each action agent also
+    observes whether the cell it stands on burns — one more feature after its position, so the action
+    group's observation is ``[pos(2), burning(1)]``. It removes the need to be told by the perception agents
+    (docs/investigations/fc-10x10.md, the oracle check).
     """
 
     family: str
@@ -48,6 +52,7 @@ class EnvConfig:
     fire_propagation_period: int | None = None
     comm_size: int | None = None
     null_message: bool = False
+    own_cell_fire: bool = False
 
     @property
     def groups(self) -> tuple[str, ...]:
@@ -66,7 +71,7 @@ class EnvConfig:
         (docs/original.md#encoded-sizes)."""
         if group in SENSING_GROUPS:
             return 2 + self.n_channels() * (2 * self.vision + 1) ** 2
-        return 2
+        return 3 if self.own_cell_fire and group == "action" else 2
 
     def message_dim(self) -> int:
         """Encoded size of one incoming message (``comm_size``, or ``comm_size - 1`` with a null message)."""
@@ -119,7 +124,7 @@ PRESETS: dict[str, EnvConfig] = {
 #: Overrides accepted by ``make`` and the config field each one sets.
 _TEAM_OVERRIDES = ("n_predator", "n_capture", "n_perception", "n_action")
 OVERRIDES = ("n_prey", "n_fires", "max_steps", "vision", "map_size", "fire_propagation_period",
-             "comm_size", "null_message", *_TEAM_OVERRIDES)
+             "comm_size", "null_message", "own_cell_fire", *_TEAM_OVERRIDES)
 
 
 def list_presets() -> list[str]:
@@ -174,9 +179,12 @@ def resolve(name: str, **overrides) -> EnvConfig:
             if value is not None:
                 _check_int(key, value, 2, 1024)
             changes[key] = value
-        elif key == "null_message":
+        elif key in ("null_message", "own_cell_fire"):
             if not isinstance(value, bool):
-                raise InputError(f"null_message must be True or False, got {value!r}")
+                raise InputError(f"{key} must be True or False, got {value!r}")
+            if key == "own_cell_fire" and cfg.family != "fc":
+                raise InputError(f"override 'own_cell_fire' applies only to the fc-* presets "
+                                 f"(FireCommander), not {name!r}")
             changes[key] = value
     new = dataclasses.replace(cfg, teams=teams, **changes)
     n_cells = new.map_size**2

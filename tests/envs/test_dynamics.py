@@ -220,3 +220,22 @@ def test_simple_fire_spread_method_moves_the_fire_now():
     for _ in range(20):
         env.spread()
     assert (env.target | ~before).all() and (env.target.sum(-1) > before.sum(-1)).any()
+
+
+def test_own_cell_fire_oracle_shows_each_action_agent_its_cell():
+    env = make("fc-10x10", seed=0, own_cell_fire=True)
+    plain = make("fc-10x10", seed=0)
+    assert env.observation_spec["action", "observation"].shape[-1] == 3
+    assert plain.observation_spec["action", "observation"].shape[-1] == 2
+    td = env.reset()
+    place(env, {"perception": [(0, 0), (0, 9), (9, 0)], "action": [(5, 5), (6, 6), (2, 7)]})
+    _quiet_fire(env, [(6, 6), (2, 7)])
+    td = act(env, td, {})  # everyone stays; the quiet fire does not move
+    obs = td["action", "observation"][0]
+    assert obs[:, 2].tolist() == [0.0, 1.0, 1.0]  # (5, 5) is clear, (6, 6) and (2, 7) burn
+    td_plain = plain.reset()
+    place(plain, {"perception": [(0, 0), (0, 9), (9, 0)], "action": [(5, 5), (6, 6), (2, 7)]})
+    _quiet_fire(plain, [(6, 6), (2, 7)])
+    td_plain = act(plain, td_plain, {})
+    assert torch.equal(obs[:, :2], td_plain["action", "observation"][0])  # the position part is unchanged
+    assert torch.equal(td["perception", "observation"][0], td_plain["perception", "observation"][0])

@@ -19,10 +19,17 @@ def test_unknown_preset_lists_the_allowed_ones():
     ({"n_perception": 30}, r"n_perception must be an integer in \[1, 10\]"),
     ({"null_message": True}, "null_message=True needs comm_size"),
     ({"fire_propagation_period": 3}, "applies only to fc-human"),
+    ({"own_cell_fire": 1}, "own_cell_fire must be True or False"),
 ])
 def test_bad_override(kw, match):
     with pytest.raises(ValueError, match=match):
         make("fc-5x5", **kw)
+
+
+@pytest.mark.parametrize("preset", ["pp-5x5", "pcp-5x5", "fc-human-easy"])
+def test_own_cell_fire_is_firecommander_only(preset):
+    with pytest.raises(ValueError, match="'own_cell_fire' applies only to the fc-"):
+        make(preset, own_cell_fire=True)
 
 
 def test_too_many_agents_for_the_grid():

@@ -242,6 +242,26 @@ def test_max_grad_norm_flag_takes_a_number_or_none(capsys):
         assert "--max-grad-norm: must be a positive number or 'none'" in capsys.readouterr().err
 
 
+def test_env_override_flag_parses_and_is_validated(capsys):
+    from mixture.cli import build_parser
+    from mixture.cli.train import config_from_args
+
+    def parse(*extra):
+        return config_from_args(build_parser().parse_args(["train", "--env", "fc-10x10", *extra]))[0]
+
+    assert parse().env_overrides == {}
+    cfg = parse("--env-override", "own_cell_fire=true", "--env-override", "max_steps=100")
+    assert cfg.env_overrides == {"own_cell_fire": True, "max_steps": 100}
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--env", "fc-10x10", "--env-override", "max_steps"])
+    assert "expected KEY=VALUE" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="unknown override 'n_fire'.*n_fires"):
+        parse("--env-override", "n_fire=2")
+    with pytest.raises(ValueError, match="'own_cell_fire' applies only to the fc-"):
+        config_from_args(build_parser().parse_args(["train", "--env", "pp-5x5", "--env-override",
+                                                    "own_cell_fire=true"]))
+
+
 def test_training_without_gradient_clipping_runs(tmp_path, monkeypatch):
     cfg = make_config("fc-5x5", "mixture", seed=0, **TINY)
     cfg = dataclasses.replace(cfg, max_grad_norm=None)

@@ -29,6 +29,8 @@ OVERRIDE_FLAGS: tuple[tuple[str, type, str], ...] = (
     ("frames_per_batch", int, "frames per iteration (default 4096)"),
     ("segments_per_minibatch", int, "8-step segments per minibatch (8 easy, 32 otherwise)"),
     ("segment_len", int, "T-BPTT segment length in steps (8, the paper's)"),
+    ("bc_segment_len", int, "length of BC's demo segments (default: --segment-len); each starts from a zero "
+                            "GRU state, so >= the longest demo episode clones whole episodes"),
     ("bc_pretrain_epochs", int, "BC epochs before PPO (50 with --bc offline, else 0; > 0 with --bc online: "
                                 "pretrain, then online BC)"),
     ("ppo_epochs", int, "PPO epochs over each iteration's segments (3)"),

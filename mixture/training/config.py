@@ -75,6 +75,9 @@ class TrainConfig:
     weight_decay: float | None = None  # 0, or 1e-5 on the human-study presets
     segments_per_minibatch: int | None = None  # 8 easy, 32 otherwise
     segment_len: int = 8
+    # BC's demo segments (None: segment_len). Demos store no GRU state, so every BC segment starts from zeros:
+    # one at least as long as the longest demo episode clones whole episodes from their true start state.
+    bc_segment_len: int | None = None
     ppo_epochs: int = 3
     clip_epsilon: float = 0.2
     gamma: float = 0.99
@@ -189,6 +192,9 @@ def validate(c: TrainConfig) -> None:
         v = getattr(c, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise InputError(f"{name} must be a positive integer; got {v!r}")
+    if c.bc_segment_len is not None and (isinstance(c.bc_segment_len, bool) or not isinstance(
+            c.bc_segment_len, int) or c.bc_segment_len < 1):
+        raise InputError(f"bc_segment_len must be a positive integer or None; got {c.bc_segment_len!r}")
     if isinstance(c.bc_pretrain_epochs, bool) or not isinstance(c.bc_pretrain_epochs, int) or (
             c.bc_pretrain_epochs < 0):
         raise InputError(f"bc_pretrain_epochs must be a non-negative integer; got {c.bc_pretrain_epochs!r}")

@@ -300,7 +300,7 @@ class Trainer:
         if self.demos is not None:
             from mixture.data.segments import split_segments
             self.demo_flat = self.demos.select(*self._disc_keys()) if self.disc is not None else None
-            self.demo_segments = split_segments(self.demos, cfg.segment_len)
+            self.demo_segments = split_segments(self.demos, cfg.bc_segment_len or cfg.segment_len)
             if self.disc is not None:
                 bs = min(cfg.discriminator_batch, self.demo_flat.shape[0])
                 self.disc_samplers = [ReplaySampler(self.demo_flat, g, bs) for g in self.gens]

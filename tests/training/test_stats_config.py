@@ -62,6 +62,7 @@ def test_every_algorithm_has_a_config_on_every_difficulty(algo):
     ({"num_envs": 60}, "frames_per_batch .* multiple of num_envs"),
     ({"bogus": 1}, "unknown config field 'bogus'"),
     ({"env_overrides": {"n_fire": 2}}, "unknown override 'n_fire'"),
+    ({"bc_segment_len": 0}, "bc_segment_len must be a positive integer or None"),
 ])
 def test_config_errors_name_the_field(kw, match):
     args = {"env": "fc-5x5", "algo": "mixture"} | kw

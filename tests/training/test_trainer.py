@@ -288,3 +288,20 @@ def test_cli_shows_bad_input_as_one_line_and_bugs_with_a_traceback(tmp_path, cap
         main(["train", "--env", "fc-5x5", "--out", str(tmp_path / "b"), "--no-progress",
               "--demo-timesteps", "300", "--num-envs", "8", "--eval-episodes", "4"])
     assert not isinstance(info.value, InputError)
+
+
+def test_bc_segment_len_clones_whole_episodes(tmp_path):
+    """``bc_segment_len`` >= the longest demo episode: one BC segment per episode, each from its episode's
+    start (where the zero GRU state is the true one); the default cuts 8-step segments, most of them
+    mid-episode."""
+    from mixture.data.segments import MASK_KEY
+
+    tr = Trainer(make_config("fc-5x5", "bc-dc", seed=0, **(TINY | {"bc_segment_len": 80})), tmp_path / "a")
+    demos, segs = tr.demos, tr.demo_segments
+    episodes = int(demos["is_init"].sum())  # the demo set holds whole episodes, each starting with is_init
+    assert segs.shape == (episodes, 80)
+    assert segs["is_init"][:, 0].all() and not segs["is_init"][:, 1:].any()
+    assert int(segs[MASK_KEY].sum()) == demos.shape[0]  # every demo step once, nothing else
+    default = Trainer(make_config("fc-5x5", "bc-dc", seed=0, **TINY), tmp_path / "b").demo_segments
+    assert default.shape[1] == 8 and default.shape[0] > episodes and not default["is_init"][:, 0].all()
+    assert tr.run()["iterations"] == 2

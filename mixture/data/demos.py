@@ -60,8 +60,9 @@ META_ATTR = "mixture_meta"
 #: Env-config fields ``load_demos`` compares, in the order it reports mismatches.
 CONFIG_FIELDS = ("family", "teams", "map_size", "vision", "n_targets", "max_steps",
                  "fire_propagation_period", "comm_size", "null_message", "own_cell_fire")
-#: The value a field has in metadata written before the field existed.
-_FIELD_DEFAULTS = {"own_cell_fire": False}
+#: A field missing from older metadata (written before the field existed) reads as its EnvConfig default.
+_FIELD_DEFAULTS = {f.name: f.default for f in dataclasses.fields(EnvConfig)
+                   if f.default is not dataclasses.MISSING}
 
 __all__ = ["EPISODE_KEY", "FORMAT_VERSION", "DatasetError", "check_layout", "demo_metadata",
            "episode_lengths", "generate_demos", "load_demos", "save_demos"]
@@ -501,9 +502,8 @@ def check_compatible(meta: dict, td: TensorDictBase | None, env, *, ignore=(), w
 
     Compares the preset family and every env-config field (``teams``, ``map_size``, ``vision``,
     ``n_targets``, ``max_steps``, ``fire_propagation_period``, ``comm_size``, ``null_message``,
-    ``own_cell_fire``) minus
-    ``ignore``, and the observation layout: ``(g, "observation")`` width against ``cfg.obs_dim(g)`` and the
-    env's observation spec.
+    ``own_cell_fire``) minus ``ignore``, and the observation layout: ``(g, "observation")`` width against
+    ``cfg.obs_dim(g)`` and the env's observation spec.
     """
     cfg, env_obj = _env_config(env)
     if cfg is None:
@@ -518,11 +518,12 @@ def check_compatible(meta: dict, td: TensorDictBase | None, env, *, ignore=(), w
         if field in ignore:
             continue
         default = _FIELD_DEFAULTS.get(field)
-        if theirs.get(field, default) != mine.get(field, default):
+        recorded, wanted = theirs.get(field, default), mine.get(field, default)
+        if recorded != wanted:
             name = "team" if field == "teams" else field
             if field == "family":
                 name = f"preset family (dataset preset {meta.get('preset')!r})"
-            problems.append(f"{name}: dataset {theirs.get(field)!r}, env {mine.get(field)!r}")
+            problems.append(f"{name}: dataset {recorded!r}, env {wanted!r}")
     layout = meta.get("layout", {})
     for g in cfg.groups:
         want = cfg.obs_dim(g)

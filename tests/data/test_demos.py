@@ -352,3 +352,17 @@ def test_killed_write(tmp_path, pp_demos, previous):
         assert not path.exists()
     stale = _leftovers(tmp_path, "d")
     assert len(stale) == 1 and ".tmp-" in stale[0]  # the half-finished write sits aside, not at path
+
+
+def test_metadata_without_a_newer_field_reads_it_as_its_default(tmp_path):
+    """``own_cell_fire`` came after datasets were written: metadata without it is a plain env's."""
+    import copy
+
+    from mixture.data.demos import check_compatible
+
+    path = save_demos(generate_demos("fc-5x5", 100, seed=0), tmp_path / "fc")
+    meta = copy.deepcopy(demo_metadata(load_demos(path, "fc-5x5")))
+    assert meta["env_config"].pop("own_cell_fire") is False
+    check_compatible(meta, None, resolve("fc-5x5"))  # no error
+    with pytest.raises(DatasetError, match="own_cell_fire: dataset False, env True"):
+        check_compatible(meta, None, resolve("fc-5x5", own_cell_fire=True))

@@ -19,6 +19,8 @@ from mixture.training.config import (  # noqa: F401  (the --fast profile, re-exp
 #: ``register`` adds every one and ``config_from_args`` forwards every one.
 OVERRIDE_FLAGS: tuple[tuple[str, type, str], ...] = (
     ("mim_coef", float, "lambda_MIM (0 removes the MIM term)"),
+    ("own_fire_coef", float, "not the paper's (FireCommander): weight of each action agent's prediction of "
+                             "whether its own cell burns, a label of training only (0: off)"),
     ("bc_coef", float, "lambda_BC"),
     ("iterations", int, "PPO iterations (BC epochs for bc-dc)"),
     ("lr", float, "policy / critic learning rate"),

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 import torch
-from torchrl.data import Unbounded
+from torchrl.data import Bounded, Unbounded
 
 from .grid import SPECIAL, GridEnv
 
@@ -76,13 +76,28 @@ class FireCommanderEnv(GridEnv):
         return {"num_extinguished": self._sel(self.num_extinguished, rows).unsqueeze(-1).clone(),
                 "num_burning": self._burning(rows) if rows is not None else self._burning().clone()}
 
+    def _own_cell_burning(self, rows: torch.Tensor | None) -> torch.Tensor:
+        """``[R, n_action, 1]`` float32: 1 where the action agent's cell burns."""
+        s, e = self.slices["action"]
+        burning = self._sel(self.target, rows).gather(1, self._cells_of(rows)[:, s:e])
+        return burning.unsqueeze(-1).to(torch.float32)
+
     def _observations(self, state: torch.Tensor, rows: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         out = super()._observations(state, rows)
         if self.config.own_cell_fire:  # the oracle diagnostic: [R, n_action, 3] = [pos(2), burning(1)]
-            s, e = self.slices["action"]
-            burning = self._sel(self.target, rows).gather(1, self._cells_of(rows)[:, s:e])
-            out["action"] = torch.cat([out["action"], burning.unsqueeze(-1).to(torch.float32)], dim=-1)
+            out["action"] = torch.cat([out["action"], self._own_cell_burning(rows)], dim=-1)
         return out
+
+    def _group_extra_specs(self, group: str) -> dict:
+        if group != "action" or not self.config.own_cell_fire_label:
+            return {}
+        n = self.config.teams["action"]
+        return {"own_cell_fire": Bounded(0.0, 1.0, (self.num_envs, n, 1), device=self.device)}
+
+    def _group_extra_obs(self, rows: torch.Tensor | None = None) -> dict:
+        if not self.config.own_cell_fire_label:  # the label of the --own-fire-coef auxiliary loss
+            return {}
+        return {"action": {"own_cell_fire": self._own_cell_burning(rows)}}
 
     # ------------------------------------------------------------------ reset
     def _reset_envs(self, idx: torch.Tensor) -> None:

@@ -204,7 +204,8 @@ class GridEnv(EnvBase):
         for g, n in zip(self.groups, self.sizes):
             low, high = self.observation_bounds(g)
             obs[g] = Composite(observation=Bounded(low.expand(B, n, -1), high.expand(B, n, -1),
-                                                   (B, n, cfg.obs_dim(g)), device=dev), shape=(B, n))
+                                                   (B, n, cfg.obs_dim(g)), device=dev),
+                               **self._group_extra_specs(g), shape=(B, n))
             a = {"action": Categorical(cfg.n_actions(g), shape=(B, n), device=dev)}
             if self.comm_size:
                 a["message"] = Categorical(self.comm_size, shape=(B, n), device=dev)
@@ -230,6 +231,11 @@ class GridEnv(EnvBase):
 
     def _extra_specs(self) -> dict:
         """Extra per-env metrics (name -> spec of shape ``[B, 1]``)."""
+        return {}
+
+    def _group_extra_specs(self, group: str) -> dict:
+        """Extra per-agent outputs of ``group`` besides its observation (name -> spec ``[B, n_g, ...]``),
+        e.g. a training label the policy does not read; written by :meth:`_group_extra_obs`."""
         return {}
 
     def observation_bounds(self, group: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -502,6 +508,10 @@ class GridEnv(EnvBase):
         """Extra per-env outputs ``{name: [R, 1]}`` declared by :meth:`_extra_specs`."""
         return {}
 
+    def _group_extra_obs(self, rows: torch.Tensor | None = None) -> dict[str, dict[str, torch.Tensor]]:
+        """``{group: {name: [R, n_g, ...]}}`` declared by :meth:`_group_extra_specs` (new tensors)."""
+        return {}
+
     def _output(self, rewards: torch.Tensor | None, terminated=None, truncated=None,
                 rows: torch.Tensor | None = None) -> TensorDict:
         """The step / reset TensorDict (no rewards at reset) for all envs or for ``rows``.
@@ -516,6 +526,7 @@ class GridEnv(EnvBase):
         done = terminated | truncated
         out = {}
         dev = self.device
+        extras = self._group_extra_obs(rows)
         for g, n in zip(self.groups, self.sizes):
             shape, stride = (R, n, 1), (1, 0, 1)  # the team flag repeated for every agent
             sub = {"observation": obs[g],
@@ -525,6 +536,7 @@ class GridEnv(EnvBase):
             if rewards is not None:
                 s, e = self.slices[g]
                 sub["reward"] = rewards[:, s:e].unsqueeze(-1)
+            sub.update(extras.get(g, {}))
             out[g] = _tensordict(sub, torch.Size((R, n)), dev)
         out.update(done=done, terminated=terminated, truncated=truncated, state=state,
                    episode_len=self._sel(self.t, rows).unsqueeze(-1).clone(),

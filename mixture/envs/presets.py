@@ -41,6 +41,10 @@ class EnvConfig:
     observes whether the cell it stands on burns — one more feature after its position, so the action
     group's observation is ``[pos(2), burning(1)]``. It removes the need to be told by the perception agents
     (docs/investigations/fc-10x10.md, the oracle check).
+    ``own_cell_fire_label`` (FireCommander only, not the paper's env): the same bit as a **training label**
+    the policy does not observe: the action group's outputs carry ``("action", "own_cell_fire")``
+    ``[n_action, 1]`` float (1 where the agent's cell burns), its observation stays ``pos``. The
+    ``--own-fire-coef`` auxiliary loss (mixture.objectives.own_fire) reads it, centralised training only.
     """
 
     family: str
@@ -53,6 +57,7 @@ class EnvConfig:
     comm_size: int | None = None
     null_message: bool = False
     own_cell_fire: bool = False
+    own_cell_fire_label: bool = False
 
     @property
     def groups(self) -> tuple[str, ...]:
@@ -124,7 +129,7 @@ PRESETS: dict[str, EnvConfig] = {
 #: Overrides accepted by ``make`` and the config field each one sets.
 _TEAM_OVERRIDES = ("n_predator", "n_capture", "n_perception", "n_action")
 OVERRIDES = ("n_prey", "n_fires", "max_steps", "vision", "map_size", "fire_propagation_period",
-             "comm_size", "null_message", "own_cell_fire", *_TEAM_OVERRIDES)
+             "comm_size", "null_message", "own_cell_fire", "own_cell_fire_label", *_TEAM_OVERRIDES)
 
 
 def list_presets() -> list[str]:
@@ -179,11 +184,11 @@ def resolve(name: str, **overrides) -> EnvConfig:
             if value is not None:
                 _check_int(key, value, 2, 1024)
             changes[key] = value
-        elif key in ("null_message", "own_cell_fire"):
+        elif key in ("null_message", "own_cell_fire", "own_cell_fire_label"):
             if not isinstance(value, bool):
                 raise InputError(f"{key} must be True or False, got {value!r}")
-            if key == "own_cell_fire" and cfg.family != "fc":
-                raise InputError(f"override 'own_cell_fire' applies only to the fc-* presets "
+            if key.startswith("own_cell_fire") and cfg.family != "fc":
+                raise InputError(f"override {key!r} applies only to the fc-* presets "
                                  f"(FireCommander), not {name!r}")
             changes[key] = value
     new = dataclasses.replace(cfg, teams=teams, **changes)

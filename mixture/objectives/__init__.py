@@ -4,6 +4,7 @@ from mixture.objectives.bc import BCLoss
 from mixture.objectives.discriminator import DiscriminatorLoss
 from mixture.objectives.mim import MIMLoss
 from mixture.objectives.mixture import MixTURELoss
+from mixture.objectives.own_fire import OwnCellFireLoss
 from mixture.objectives.ppo import PPOLoss
 
-__all__ = ["BCLoss", "DiscriminatorLoss", "MIMLoss", "MixTURELoss", "PPOLoss"]
+__all__ = ["BCLoss", "DiscriminatorLoss", "MIMLoss", "MixTURELoss", "OwnCellFireLoss", "PPOLoss"]

@@ -12,7 +12,8 @@ re-implementation keeps the BC state independent of the PPO minibatch (fixing th
 docs/original.md#bc-hidden-state-bug).
 
 Keys read: ``(g, "observation")``, ``(g, "action")`` [``(g, "message")``], optional ``(g, "rhs")``,
-``"is_init"``, ``("collector", "mask")``. Output: ``loss_bc``.
+``"is_init"``, ``("collector", "mask")``. Output: ``loss_bc`` [, with ``own_fire``
+(an ``OwnCellFireLoss`` on the same policy): ``loss_own_fire``, ``own_fire_accuracy`` of the same forward].
 """
 
 from __future__ import annotations
@@ -41,9 +42,10 @@ class BCLoss(LossModule):
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
 
-    def __init__(self, policy: MixturePolicy, coef: float = 1.0) -> None:
+    def __init__(self, policy: MixturePolicy, coef: float = 1.0, *, own_fire=None) -> None:
         super().__init__()
         self.policy, self.coef = policy, coef
+        self.own_fire = own_fire
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -65,4 +67,7 @@ class BCLoss(LossModule):
             raise InputError(f"BCLoss needs [B, T] demo segments (time last); got batch "
                              f"{list(tensordict.batch_size)}")
         evaluated = self.policy.evaluate(tensordict.copy())
-        return TensorDict(self.terms(tensordict, evaluated), batch_size=[])
+        out = self.terms(tensordict, evaluated)
+        if self.own_fire is not None:
+            out.update(self.own_fire.terms(tensordict, evaluated))
+        return TensorDict(out, batch_size=[])

@@ -7,6 +7,9 @@
   ``compute_advantage``);
 * ``loss_bc`` — ``bc_coef *`` NLL of the expert segments;
 * ``loss_mim`` — ``mim_coef *`` message reconstruction on the policy segments;
+* ``loss_own_fire``, ``own_fire_accuracy`` — with ``own_fire_coef > 0`` (not the paper's; FireCommander):
+  ``own_fire_coef *`` each action agent's prediction of whether its own cell burns, on the policy segments
+  and (with BC) the expert segments (mixture.objectives.own_fire);
 * ``loss_discriminator`` — eq. 1 on the same policy and expert samples, for the discriminator's **own**
   optimiser (``make_optimizers``); the discriminator's inputs are data, so its loss reaches no policy
   parameter and the other terms reach no discriminator parameter: summing every ``loss_*`` and calling
@@ -46,6 +49,7 @@ from mixture.objectives._utils import make_adam
 from mixture.objectives.bc import BCLoss
 from mixture.objectives.discriminator import DiscriminatorLoss
 from mixture.objectives.mim import MIMLoss
+from mixture.objectives.own_fire import OwnCellFireLoss
 from mixture.objectives.ppo import PPOLoss
 
 
@@ -62,6 +66,8 @@ class MixTURELoss(LossModule):
         clip_epsilon, critic_coeff, entropy_coeff, gamma, lmbda: PPO (0.2, 1, 0, 0.99, 0.5; TorchRL's
             spellings, ``critic_coef`` / ``entropy_coef`` are deprecated aliases).
         gp_coef: discriminator gradient penalty (0).
+        own_fire_coef: weight of the own-cell fire prediction (0: no term, no head); its head is built
+            after every other module, so a run without it initialises exactly as before.
 
     Each coefficient lives in one place: ``bc_coef`` / ``mim_coef`` read and set the sub-losses' ``coef``.
     """
@@ -91,6 +97,7 @@ class MixTURELoss(LossModule):
         gamma: float = 0.99,
         lmbda: float = 0.5,
         gp_coef: float = 0.0,
+        own_fire_coef: float = 0.0,
         **deprecated,
     ) -> None:
         unknown = sorted(set(deprecated) - {"critic_coef", "entropy_coef"})  # the old spellings go to PPOLoss
@@ -112,6 +119,7 @@ class MixTURELoss(LossModule):
         self.mim = MIMLoss(policy, mim_decoder, mim_coef) if mim_decoder is not None else None
         self.disc = DiscriminatorLoss(discriminator, gp_coef=gp_coef) if discriminator is not None else None
         self.discriminator_coef = discriminator_coef
+        self.own_fire = OwnCellFireLoss(policy, own_fire_coef) if own_fire_coef > 0 else None
 
     @property
     def bc_coef(self) -> float:
@@ -178,6 +186,8 @@ class MixTURELoss(LossModule):
             keys.append("loss_bc")
         if self.mim is not None and self.mim_coef > 0:
             keys.append("loss_mim")
+        if self.own_fire is not None:
+            keys += ["loss_own_fire", "own_fire_accuracy"]
         if self.disc is not None and self.discriminator_coef > 0:
             keys += ["loss_discriminator", "d_expert", "d_policy"]
             if self.disc.gp_coef > 0:
@@ -237,6 +247,11 @@ class MixTURELoss(LossModule):
             out.update(self.bc.terms(expert, evaluated_expert))
         if self.mim is not None and self.mim_coef > 0:
             out.update(self.mim.terms(policy_td, evaluated))
+        if self.own_fire is not None:
+            out.update(self.own_fire.terms(policy_td, evaluated))
+            if use_bc:  # the demonstrations carry the label too: the expert segments' term is added
+                out["loss_own_fire"] = out["loss_own_fire"] + self.own_fire.terms(
+                    expert, evaluated_expert)["loss_own_fire"]
         if use_disc:
             d = self.disc.terms(policy_td, expert)
             d["loss_discriminator"] = self.discriminator_coef * d["loss_discriminator"]

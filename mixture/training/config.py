@@ -95,6 +95,9 @@ class TrainConfig:
     bc_coef: float | None = None
     bc_pretrain_epochs: int | None = None  # BC epochs before PPO: 50 with bc="offline", else 0
     mim_coef: float | None = None  # 0.1 easy, 0.01 otherwise
+    # not the paper's: each action agent predicts whether its own cell burns (FireCommander; the env writes
+    # the label with own_cell_fire_label=True, set automatically); mixture.objectives.own_fire
+    own_fire_coef: float = 0.0
     # data
     demos: str | None = None
     demo_timesteps: int = 10_000
@@ -210,7 +213,7 @@ def validate(c: TrainConfig) -> None:
         raise InputError(f"frames_per_batch / num_envs ({c.frames_per_batch // c.num_envs}) must be a "
                          f"multiple of segment_len ({c.segment_len})")
     for name in ("lr", "discriminator_lr", "bc_coef", "mim_coef", "gamma", "lmbda", "clip_epsilon",
-                 "critic_coef", "entropy_coef", "weight_decay"):
+                 "critic_coef", "entropy_coef", "weight_decay", "own_fire_coef"):
         v = getattr(c, name)
         if not isinstance(v, (int, float)) or v < 0 or v != v:
             raise InputError(f"{name} must be a non-negative number; got {v!r}")
@@ -218,6 +221,9 @@ def validate(c: TrainConfig) -> None:
         raise InputError(f"gamma must be in (0, 1] and lmbda in [0, 1]; got {c.gamma}, {c.lmbda}")
     if c.max_grad_norm is not None and c.max_grad_norm <= 0:
         raise InputError(f"max_grad_norm must be positive or None; got {c.max_grad_norm!r}")
+    if c.own_fire_coef > 0 and resolve(c.env).family != "fc":
+        raise InputError(f"own_fire_coef > 0 predicts the action agents' own burning cell: it needs a "
+                         f"FireCommander preset (fc-*), not {c.env!r}")
     algo = get_algorithm(c.algo)
     if algo.reward == "gail" and c.discriminator == "none":
         raise InputError(f"algorithm {c.algo!r} needs a discriminator: mixed, decentralized or centralized")

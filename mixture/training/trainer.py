@@ -74,6 +74,8 @@ def env_overrides(cfg: TrainConfig) -> dict:
     """The env overrides of a run: the config's plus the 26-message channel for heuristic-comm methods
     (with the null message on the human-study presets, as the original user-study runs)."""
     over = dict(cfg.env_overrides)
+    if cfg.own_fire_coef > 0:  # the auxiliary loss's label, in the rollouts and the (regenerated) demos
+        over.setdefault("own_cell_fire_label", True)
     if get_algorithm(cfg.algo).env_messages:
         over.setdefault("comm_size", PAPER_COMM_SIZE)
         over.setdefault("null_message", resolve(cfg.env).family == "simple_fc")
@@ -231,6 +233,12 @@ class Trainer:
         if meta is not None:
             check_compatible(meta, demos, self.env_cfg)
         check_layout(demos, self.env_cfg)  # also without metadata (a hand-built set or a clone)
+        if cfg.own_fire_coef > 0 and ("action", "own_cell_fire") not in demos.keys(True):
+            from mixture.data.demos import DatasetError
+            raise DatasetError(
+                f"own_fire_coef > 0 needs the label ('action', 'own_cell_fire') in the demonstrations, and "
+                f"demo set {cfg.demos or '(given)'} has none: leave out --demos (the expert set is generated "
+                f"with it), or train with --own-fire-coef 0")
         return demos
 
     def _make_loss(self) -> MixTURELoss:
@@ -248,7 +256,7 @@ class Trainer:
             policy, critic, disc, mim,
             bc_coef=cfg.bc_coef if cfg.bc == "online" else 0.0, mim_coef=cfg.mim_coef, discriminator_coef=0.0,
             clip_epsilon=cfg.clip_epsilon, critic_coeff=cfg.critic_coef, entropy_coeff=cfg.entropy_coef,
-            gamma=cfg.gamma, lmbda=cfg.lmbda,
+            gamma=cfg.gamma, lmbda=cfg.lmbda, own_fire_coef=cfg.own_fire_coef,
         )
 
     def _build_losses(self) -> None:
@@ -270,7 +278,7 @@ class Trainer:
         self.policy, self.critic = self.loss.policy, self.loss.critic
         self.disc = self.loss.discriminator
         self.mim = self.loss.mim.decoder if self.loss.mim is not None else None
-        self.bc_loss = BCLoss(self.policy, 1.0)
+        self.bc_loss = BCLoss(self.policy, 1.0, own_fire=self.loss.own_fire)
         self.disc_loss = DiscriminatorLoss(self.disc) if self.disc is not None else None
         self.reward = GAILReward(self.disc, form=cfg.reward_form) if self.disc is not None else None
         normalize = cfg.normalize_reward and self.algo.ppo
@@ -515,17 +523,21 @@ class Trainer:
         return {k: v / max(count, 1) for k, v in stats.items()}
 
     def _bc_epoch(self) -> dict:
-        """One pass of offline BC over the demo segments (``bc-dc``, ``--bc offline`` pretraining)."""
+        """One pass of offline BC over the demo segments (``bc-dc``, ``--bc offline`` pretraining); with
+        ``own_fire_coef`` the own-cell fire term of the same forward is added (``bc_loss_own_fire``)."""
         mb = self.cfg.segments_per_minibatch
         n = max(1, self.demo_segments.shape[0] // mb)
-        total = torch.zeros(self.S, dtype=torch.float64)
+        stats: dict = {}
         for _ in range(n):
             batch = self._sources([s.sample(mb) for s in self.bc_samplers])
             out = self._call_mb(lambda m, b: self.bc_loss(b), batch)
             self._check(out, "behaviour cloning")
-            self._step(out["loss_bc"], "behaviour cloning")
-            total += out["loss_bc"].detach().double()
-        return {"loss_bc": total / n}
+            loss = out["loss_bc"]
+            if "loss_own_fire" in out.keys():
+                loss = loss + out["loss_own_fire"]
+            self._step(loss, "behaviour cloning")
+            self._accumulate(stats, out, n)
+        return {k if k == "loss_bc" else f"bc_{k}": v for k, v in stats.items()}
 
     # ------------------------------------------------------------------ evaluation / checkpoints
     def evaluate(self, episodes: int | None = None) -> dict:

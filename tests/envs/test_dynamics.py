@@ -239,3 +239,28 @@ def test_own_cell_fire_oracle_shows_each_action_agent_its_cell():
     td_plain = act(plain, td_plain, {})
     assert torch.equal(obs[:, :2], td_plain["action", "observation"][0])  # the position part is unchanged
     assert torch.equal(td["perception", "observation"][0], td_plain["perception", "observation"][0])
+
+
+def test_own_cell_fire_label_is_a_key_beside_an_unchanged_observation():
+    """``own_cell_fire_label``: the bit as ``("action", "own_cell_fire")`` (which cells burn is set by
+    hand), while every observation stays what the plain env gives."""
+    env = make("fc-10x10", seed=0, own_cell_fire_label=True)
+    plain = make("fc-10x10", seed=0)
+    assert env.observation_spec["action", "observation"].shape[-1] == 2
+    assert env.observation_spec["action", "own_cell_fire"].shape[-2:] == (3, 1)
+    assert ("action", "own_cell_fire") not in plain.observation_spec.keys(True)
+    tds = []
+    for e in (env, plain):
+        td = e.reset()
+        place(e, {"perception": [(0, 0), (0, 9), (9, 0)], "action": [(5, 5), (6, 6), (2, 7)]})
+        _quiet_fire(e, [(6, 6), (2, 7)])
+        tds.append(act(e, td, {}))
+    td, td_plain = tds
+    assert td["action", "own_cell_fire"][0, :, 0].tolist() == [0.0, 1.0, 1.0]
+    for g in ("action", "perception"):
+        assert torch.equal(td[g, "observation"], td_plain[g, "observation"])
+    # the same bit as the global state's fire plane at each action agent's cell
+    pos = td["action", "observation"][0]  # [3, 2] in [-1, 1]
+    cx, cy = ((pos + 1) * 9 / 2).round().long().unbind(-1)
+    fire_plane = td["state"][0, -1]  # [N (y), N (x)]
+    assert fire_plane[cy, cx].tolist() == td["action", "own_cell_fire"][0, :, 0].tolist()

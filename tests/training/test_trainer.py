@@ -305,3 +305,33 @@ def test_bc_segment_len_clones_whole_episodes(tmp_path):
     default = Trainer(make_config("fc-5x5", "bc-dc", seed=0, **TINY), tmp_path / "b").demo_segments
     assert default.shape[1] == 8 and default.shape[0] > episodes and not default["is_init"][:, 0].all()
     assert tr.run()["iterations"] == 2
+
+
+def test_own_fire_coef_labels_the_env_and_demos_and_trains_the_head(tmp_path):
+    """``--own-fire-coef`` (not the paper's): the env and the generated demos carry the label, the
+    policy's observation does not; the term is logged, in BC pretraining too, and its head is trained."""
+    from mixture.cli import build_parser
+    from mixture.cli.train import config_from_args
+    from mixture.data.demos import DatasetError
+
+    cfg = make_config("fc-5x5", "mixture", seed=0, **(TINY | {"own_fire_coef": 1.0, "bc_pretrain_epochs": 1}))
+    tr = Trainer(cfg, tmp_path / "a")
+    assert tr.env_cfg.own_cell_fire_label and not tr.env_cfg.own_cell_fire
+    assert tr.env_cfg.obs_dim("action") == 2
+    assert ("action", "own_cell_fire") in tr.demos.keys(True)
+    head = tr.loss.own_fire.head.weight.detach().clone()
+    tr.run()
+    rows = read_metrics(tmp_path / "a" / "metrics.csv")[1:]
+    assert all(r["loss_own_fire"] > 0 and 0 <= r["own_fire_accuracy"] <= 1 for r in rows)
+    assert "bc_loss_own_fire" in rows[0]
+    assert not torch.equal(head, tr.loss.own_fire.head.weight)
+    # off by default: no label, no term, no head
+    plain = Trainer(make_config("fc-5x5", "mixture", seed=0, **TINY), tmp_path / "b")
+    assert plain.loss.own_fire is None and not plain.env_cfg.own_cell_fire_label
+    # refused where it cannot apply, or without labelled demos
+    with pytest.raises(ValueError, match="own_fire_coef > 0 .* FireCommander"):
+        config_from_args(build_parser().parse_args(["train", "--env", "pp-5x5", "--own-fire-coef", "1"]))
+    unlabelled = dataclasses.replace(cfg, own_fire_coef=0.0)
+    demos = Trainer(unlabelled, tmp_path / "c").demos
+    with pytest.raises(DatasetError, match=r"\('action', 'own_cell_fire'\) .* has none"):
+        Trainer(cfg, tmp_path / "d", demos=demos)

@@ -51,6 +51,8 @@ from mixture.modules import (
 )
 from mixture.objectives import BCLoss, DiscriminatorLoss, MixTURELoss
 from mixture.objectives._utils import make_adam
+from mixture.objectives.own_fire import GROUP as OWN_FIRE_GROUP
+from mixture.objectives.own_fire import LABEL as OWN_FIRE_LABEL
 from mixture.training.checkpoint import atomic_save, atomic_write_text, load_checkpoint
 from mixture.training.config import TrainConfig, fill_defaults
 from mixture.training.ensemble import (
@@ -233,10 +235,10 @@ class Trainer:
         if meta is not None:
             check_compatible(meta, demos, self.env_cfg)
         check_layout(demos, self.env_cfg)  # also without metadata (a hand-built set or a clone)
-        if cfg.own_fire_coef > 0 and ("action", "own_cell_fire") not in demos.keys(True):
+        if cfg.own_fire_coef > 0 and (OWN_FIRE_GROUP, OWN_FIRE_LABEL) not in demos.keys(True):
             from mixture.data.demos import DatasetError
             raise DatasetError(
-                f"own_fire_coef > 0 needs the label ('action', 'own_cell_fire') in the demonstrations, and "
+                f"own_fire_coef > 0 needs the label {(OWN_FIRE_GROUP, OWN_FIRE_LABEL)!r} in the demonstrations, and "
                 f"demo set {cfg.demos or '(given)'} has none: leave out --demos (the expert set is generated "
                 f"with it), or train with --own-fire-coef 0")
         return demos

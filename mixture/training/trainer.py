@@ -238,8 +238,8 @@ class Trainer:
         if cfg.own_fire_coef > 0 and (OWN_FIRE_GROUP, OWN_FIRE_LABEL) not in demos.keys(True):
             from mixture.data.demos import DatasetError
             raise DatasetError(
-                f"own_fire_coef > 0 needs the label {(OWN_FIRE_GROUP, OWN_FIRE_LABEL)!r} in the demonstrations, and "
-                f"demo set {cfg.demos or '(given)'} has none: leave out --demos (the expert set is generated "
+                f"own_fire_coef > 0 needs the label {(OWN_FIRE_GROUP, OWN_FIRE_LABEL)!r} in the "
+                f"demonstrations, and demo set {cfg.demos or '(given)'} has none: leave out --demos (the expert set is generated "
                 f"with it), or train with --own-fire-coef 0")
         return demos
 

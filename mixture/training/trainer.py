@@ -239,8 +239,8 @@ class Trainer:
             from mixture.data.demos import DatasetError
             raise DatasetError(
                 f"own_fire_coef > 0 needs the label {(OWN_FIRE_GROUP, OWN_FIRE_LABEL)!r} in the "
-                f"demonstrations, and demo set {cfg.demos or '(given)'} has none: leave out --demos (the expert "
-                f"set is generated with it), or train with --own-fire-coef 0")
+                f"demonstrations, and demo set {cfg.demos or '(given)'} has none: leave out --demos (the "
+                f"expert set is generated with it), or train with --own-fire-coef 0")
         return demos
 
     def _make_loss(self) -> MixTURELoss:

@@ -1,4 +1,5 @@
-"""``mixture study list | show | run | report``: the paper's comparisons as resumable grids on Ray."""
+"""``mixture study list | show | run | report | archive``: the paper's comparisons as resumable grids on
+Ray."""
 
 from __future__ import annotations
 
@@ -43,6 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     _selection(rep)
     rep.add_argument("--no-plots", action="store_true")
     rep.set_defaults(func=cmd_report)
+
+    ar = ss.add_parser("archive", help="copy the small records of a study's finished runs (no checkpoints) "
+                       "to another directory: one under git, or back into a fresh study directory")
+    ar.add_argument("dir", metavar="DIR", help="a study directory of `mixture study run`")
+    ar.add_argument("--to", required=True, metavar="DEST", help="where the records go (created if missing)")
+    ar.set_defaults(func=cmd_archive)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -119,6 +126,17 @@ def cmd_run(args) -> int:
     for r in result["failed"]:
         print(f"  FAILED {r['trial']}: {r['error']} (log: {r['log']})")
     return 1 if n_fail else 0
+
+
+def cmd_archive(args) -> int:
+    from mixture.studies.archive import archive
+
+    result = archive(args.dir, args.to)
+    print(f"archived {len(result['runs'])} finished runs ({result['files']} files) from {args.dir} to "
+          f"{args.to}"
+          + (f"; left {len(result['unfinished'])} unfinished runs (they cannot resume without their "
+             f"checkpoints)" if result["unfinished"] else ""))
+    return 0
 
 
 def cmd_report(args) -> int:

@@ -1,0 +1,78 @@
+"""``mixture study archive``: a study's finished runs, without checkpoints, copied to a directory from which a
+fresh study directory skips them and reports them as the original did."""
+
+import json
+
+import pytest
+from test_report import _study, fake_run
+
+from mixture.errors import InputError
+from mixture.studies import plan
+from mixture.studies.archive import archive
+from mixture.studies.report import report
+from mixture.studies.runner import record_study
+from mixture.training.checkpoint import atomic_save
+
+
+def _original(tmp_path):
+    study = _study()
+    src = tmp_path / "src"
+    for seed in range(3):
+        d = fake_run(src, study, "fc-5x5", "ours", seed, [40.0, 20.0, 12.0, 10.0 + seed])
+        atomic_save({"weights": 1}, d / "checkpoints" / "last.pt")
+    fake_run(src, study, "fc-5x5", "base", 0, [40, 30, 25, 20.0])
+    fake_run(src, study, "fc-5x5", "base", 1, [40, 30, 25, 99.0], iterations=1)  # interrupted
+    atomic_save({"weights": 1}, src / "fc-5x5" / "base" / "seed_1" / "checkpoints" / "last.pt")
+    (src / "fc-5x5" / "ours" / "summary.json").write_text(json.dumps({"seeds": [0, 1, 2]}))  # a group's
+    record = {"seeds": [0, 1, 2], "wall_s": 9}
+    (src / "fc-5x5" / "ours" / "train_seeds0-2.json").write_text(json.dumps(record))
+    (src / "fc-5x5" / "ours" / "train_seeds0-2.log").write_text("progress\n")
+    record_study(study, src)
+    return study, src
+
+
+def test_archive_copies_finished_runs_records_and_a_fresh_directory_skips_and_reports_them(tmp_path):
+    study, src = _original(tmp_path)
+    kept = tmp_path / "kept"
+    res = archive(src, kept)
+    assert sorted(res["runs"]) == [("fc-5x5", "base", 0)] + [("fc-5x5", "ours", s) for s in range(3)]
+    assert res["unfinished"] == [("fc-5x5", "base", 1)]
+    files = sorted(str(p.relative_to(kept)) for p in kept.rglob("*") if p.is_file())
+    # 4 runs x (config, summary, metrics), the group's summary and wall time, the study record; no
+    # checkpoint, no log, nothing of the interrupted run
+    assert len(files) == 4 * 3 + 2 + 1 and res["files"] == len(files)
+    assert not any("checkpoints" in f or f.endswith(".log") or "base/seed_1" in f for f in files)
+    fresh = tmp_path / "fresh"
+    archive(kept, fresh)  # back onto a fresh machine
+    p = plan(study, fresh)
+    assert sorted(p.done) == sorted(res["runs"])
+    assert {(t.arm, tuple(t.seeds)) for t in p.trials} == {("base", (1, 2)), ("twin", (0, 1, 2))}
+    a = report(src, tmp_path / "rep_a", [study], plots=False)
+    b = report(fresh, tmp_path / "rep_b", plots=False)  # the study as recorded in the archive
+    assert a["tables"]["synthetic"] == b["tables"]["synthetic"]
+    assert (tmp_path / "rep_a" / "curves.csv").read_text() == (tmp_path / "rep_b" / "curves.csv").read_text()
+
+
+def test_archive_refuses_a_destination_run_of_another_configuration_before_copying(tmp_path):
+    study, src = _original(tmp_path)
+    dest = tmp_path / "dest"
+    d = fake_run(dest, study, "fc-5x5", "base", 0, [40, 30, 25, 20.0])
+    cfg = json.loads((d / "config.json").read_text())
+    cfg["lr"] = 0.5
+    (d / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(InputError, match=r"another configuration: lr 0.5"):
+        archive(src, dest)
+    assert not (dest / "fc-5x5" / "ours").exists() and not (dest / "studies").exists()
+    with pytest.raises(InputError, match="holds no study"):
+        archive(tmp_path / "nothing", dest)
+    with pytest.raises(InputError, match="same directory"):
+        archive(src, src)
+
+
+def test_the_cli_archives_and_says_what_it_left(tmp_path, capsys):
+    from mixture.cli import main
+
+    _, src = _original(tmp_path)
+    assert main(["study", "archive", str(src), "--to", str(tmp_path / "kept")]) == 0
+    out = capsys.readouterr().out
+    assert "archived 4 finished runs (15 files)" in out and "left 1 unfinished runs" in out

@@ -20,20 +20,17 @@ copied: without their checkpoints they could not resume, and a fresh one starts 
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 from mixture.errors import InputError
+from mixture.training.checkpoint import atomic_write_text
 
 RUN_FILES = ("config.json", "summary.json", "metrics.csv", "train.json")
 
 
 def _copy(src: Path, dst: Path) -> None:
-    """Copy one file atomically (a temporary beside ``dst``, then a rename)."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(dst.name + ".tmp")
-    shutil.copyfile(src, tmp)
-    tmp.replace(dst)
+    """Copy one (text) record atomically."""
+    atomic_write_text(src.read_text(), dst)
 
 
 def archive(src: str | Path, dest: str | Path) -> dict:

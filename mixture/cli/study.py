@@ -33,6 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "--address: what the cluster schedules)")
     r.add_argument("--address", default=None, help="an existing Ray cluster (default: a local Ray instance "
                    "sized to this machine)")
+    r.add_argument("--archive", default=None, metavar="DEST", help="keep finished runs' records (no "
+                   "checkpoints) in DEST: copied into --out first, and each finished task's copied there "
+                   "(mixture study archive)")
     r.set_defaults(func=cmd_run)
 
     rep = ss.add_parser("report", help="figures, a table of final IQMs [95%% CI] and the claims' verdicts")
@@ -119,7 +122,8 @@ def cmd_show(args) -> int:
 def cmd_run(args) -> int:
     from mixture.studies import run_study
 
-    result = run_study(_study(args), args.out, parallel=args.parallel, address=args.address)
+    result = run_study(_study(args), args.out, parallel=args.parallel, address=args.address,
+                       archive=args.archive)
     n_fail = len(result["failed"])
     print(f"finished: {len(result['done'])} tasks done, {n_fail} failed, {result['skipped']} runs were "
           f"already done; report: mixture study report {args.out}")

@@ -367,7 +367,7 @@ def record_study(study: Study, out: Path) -> Path:
 
 
 def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = None,
-              address: str | None = None, log=print) -> dict:
+              address: str | None = None, archive: str | os.PathLike | None = None, log=print) -> dict:
     """Run every task of ``plan(study, out)`` on Ray and return ``{"done": [...], "failed": [...],
     "skipped": n}`` (each entry a task's result; a failure carries its error and log path).
 
@@ -376,8 +376,15 @@ def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = No
             ``address`` as many as the cluster schedules).
         address: an existing Ray cluster (``ray.init(address=...)``); default: a local instance sized to
             ``parallel`` tasks.
+        archive: a directory of finished runs' records (:mod:`mixture.studies.archive`): copied into ``out``
+            first (those runs are skipped), and every finished task's records copied there as it ends.
     """
+    from mixture.studies.archive import archive as copy_records
+
     out = Path(out)
+    if archive is not None and any((Path(archive) / "studies").glob("*.json")):
+        restored = copy_records(archive, out)["runs"]
+        log(f"restored {len(restored)} finished runs' records from {archive}")
     p = plan(study, out)
     record_study(study, out)
     todo = p.trials
@@ -385,7 +392,14 @@ def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = No
         f"{len(study.seeds)} seeds), {len(p.done)} done, {len(todo)} task{'s' if len(todo) != 1 else ''} "
         f"to run -> {out}")
     result = {"done": [], "failed": [], "skipped": len(p.done)}
+
+    def keep() -> None:
+        if archive is not None:
+            n = len(copy_records(out, archive)["runs"])
+            log(f"  archived {n} finished runs' records to {archive}")
+
     if not todo:
+        keep()
         return result
     try:
         import ray
@@ -441,6 +455,7 @@ def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = No
                     log(f"{head} done {t.name}: episode_len {vals}"
                         + (f" (IQM {iqm(v):.2f})" if len(v) > 1 else "") + f" in {_fmt_time(r['wall_s'])}")
                     result["done"].append(r)
+                    keep()
                 else:
                     log(f"{head} FAILED {t.name}: {r['error']} (log: {r['log']})")
                     result["failed"].append(r)

@@ -7,7 +7,7 @@ import pytest
 from test_report import _study, fake_run
 
 from mixture.errors import InputError
-from mixture.studies import plan
+from mixture.studies import plan, run_study, select
 from mixture.studies.archive import archive
 from mixture.studies.report import report
 from mixture.studies.runner import record_study
@@ -76,3 +76,21 @@ def test_the_cli_archives_and_says_what_it_left(tmp_path, capsys):
     assert main(["study", "archive", str(src), "--to", str(tmp_path / "kept")]) == 0
     out = capsys.readouterr().out
     assert "archived 4 finished runs (15 files)" in out and "left 1 unfinished runs" in out
+
+
+def test_run_study_with_an_archive_restores_it_first_and_keeps_what_is_done(tmp_path):
+    study, src = _original(tmp_path)
+    kept = tmp_path / "kept"
+    archive(src, kept)
+    ours = select(study, arms=["ours"])  # all three seeds finished in the archive: nothing to train, no Ray
+    lines = []
+    result = run_study(ours, tmp_path / "fresh", archive=kept, log=lines.append)
+    assert result == {"done": [], "failed": [], "skipped": 3}
+    assert lines[0] == f"restored 4 finished runs' records from {kept}"
+    assert "3 runs (1 presets x 1 arms x 3 seeds), 3 done, 0 tasks to run" in lines[1]
+    assert (tmp_path / "fresh" / "fc-5x5" / "ours" / "seed_2" / "metrics.csv").read_text() == (
+        src / "fc-5x5" / "ours" / "seed_2" / "metrics.csv").read_text()
+    new = tmp_path / "new_archive"  # not there yet: nothing to restore; the finished runs are kept in it
+    run_study(ours, src, archive=new, log=lines.append)
+    assert sorted(p.name for p in (new / "fc-5x5" / "ours" / "seed_0").iterdir()) == [
+        "config.json", "metrics.csv", "summary.json"]

@@ -74,7 +74,9 @@ def test_a_killed_study_resumes_without_recomputing_finished_runs(tmp_path):
     assert not (out / "pp-5x5" / "long" / "seed_0" / "summary.json").exists()
     time.sleep(1.0)
 
-    again = subprocess.run(_cmd(study, out), capture_output=True, text=True, env=env, timeout=240)
+    kept = tmp_path / "kept"  # the finished runs' records, kept as each task ends
+    again = subprocess.run(_cmd(study, out) + ["--archive", str(kept)], capture_output=True, text=True,
+                           env=env, timeout=240)
     log = again.stdout + again.stderr
     assert again.returncode == 1, log  # the broken arm failed (again): reported, not fatal to the others
     assert "6 runs (1 presets x 3 arms x 2 seeds), 2 done" in log, log
@@ -90,6 +92,11 @@ def test_a_killed_study_resumes_without_recomputing_finished_runs(tmp_path):
             summary = json.loads((out / "pp-5x5" / arm / f"seed_{seed}" / "summary.json").read_text())
             assert summary["iterations"] == (2 if arm == "short" else 12)
             assert _rows(out / "pp-5x5" / arm / f"seed_{seed}" / "metrics.csv") == summary["iterations"] + 1
+
+    assert "archived 4 finished runs' records" in log, log
+    assert sorted(str(p.relative_to(kept)) for p in kept.rglob("seed_*/*")) == [
+        f"pp-5x5/{arm}/seed_{s}/{f}" for arm in ("long", "short") for s in (0, 1)
+        for f in ("config.json", "metrics.csv", "summary.json")]
 
     rep = subprocess.run([sys.executable, "-m", "mixture.cli", "study", "report", str(out), "--no-plots"],
                          capture_output=True, text=True, timeout=120)

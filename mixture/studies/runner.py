@@ -173,12 +173,16 @@ def select(study: Study, *, seeds=None, presets=None, arms=None, profile=None, f
             raise InputError(f"--presets: study {study.name!r} has no preset {unknown[0]!r}; presets: "
                              f"{', '.join(study.presets)}")
         changes["presets"] = tuple(p for p in study.presets if p in presets)
+        # a claim judged on named presets keeps the selected ones; one left with none is dropped
+        changes["claims"] = tuple(
+            dataclasses.replace(c, presets=tuple(p for p in c.presets if p in presets)) if c.presets else c
+            for c in study.claims if not c.presets or any(p in presets for p in c.presets))
     if arms:
         for a in arms:
             study.arm(a)  # names the arms on a typo
         changes["arms"] = tuple(a for a in study.arms if a.name in arms)
         kept = set(arms)
-        changes["claims"] = tuple(c for c in study.claims
+        changes["claims"] = tuple(c for c in changes.get("claims", study.claims)
                                   if c.arm in kept and all(x in kept for x in c.against))
     if profile:
         changes["profile"] = profile

@@ -184,6 +184,13 @@ def test_unknown_study_and_selection_errors(tmp_path):
     assert [a.name for a in kept.arms] == ["mixture-no-mim"] and not kept.claims
     fig8 = STUDIES["fig8"]
     assert dataclasses.replace(kept, arms=fig8.arms, claims=fig8.claims) == fig8
+    # fig8's claims name their presets (sample efficiency on fc-5x5; competitive on pp-5x5, pcp-5x5): a
+    # selection keeps a claim's selected presets and drops a claim left with none
+    fc = select(fig8, presets=["fc-5x5"])
+    assert [(c.kind, c.presets) for c in fc.claims] == [("sample-efficiency", ("fc-5x5",))]
+    pp = select(fig8, presets=["pp-5x5", "fc-5x5"])
+    assert [(c.kind, c.presets) for c in pp.claims] == [("sample-efficiency", ("fc-5x5",)),
+                                                        ("competitive", ("pp-5x5",))]
 
 
 def test_cli_list_and_show(capsys, tmp_path):

@@ -42,6 +42,9 @@ OVERRIDE_FLAGS: tuple[tuple[str, type, str], ...] = (
     ("eval_episodes", int, "episodes per evaluation (100)"),
     ("threads", int, "torch threads (1: tiny tensors are fastest on one thread)"),
     ("demo_timesteps", int, "expert timesteps to generate when no --demos (10000)"),
+    ("bc_heldout_steps", int, "not the paper's: at every evaluation, log the BC loss on this many fresh "
+                              "expert steps (held out) and on as many training ones (bc_heldout_loss, "
+                              "bc_train_loss in metrics.csv; 0: off)"),
 )
 OVERRIDES: tuple[str, ...] = tuple(name for name, _, _ in OVERRIDE_FLAGS)
 

@@ -101,6 +101,9 @@ class TrainConfig:
     # data
     demos: str | None = None
     demo_timesteps: int = 10_000
+    # not the paper's: at every evaluation, the BC loss on this many fresh expert steps (never trained on)
+    # and on as many training segments, ``bc_heldout_loss`` / ``bc_train_loss`` in metrics.csv (0: off)
+    bc_heldout_steps: int = 0
     # evaluation / logging / checkpoints
     eval_every: int = 10
     eval_episodes: int = 100
@@ -204,6 +207,13 @@ def validate(c: TrainConfig) -> None:
     if c.bc_pretrain_epochs and (c.bc == "none" or not get_algorithm(c.algo).ppo):
         raise InputError(f"bc_pretrain_epochs > 0 pretrains the policy by BC before PPO: it needs bc online "
                          f"or offline and a PPO method; got bc {c.bc!r}, algorithm {c.algo!r}")
+    v = c.bc_heldout_steps
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise InputError(f"bc_heldout_steps must be a non-negative integer; got {c.bc_heldout_steps!r}")
+    if c.bc_heldout_steps and c.demos:
+        raise InputError(f"bc_heldout_steps > 0 scores the policy on fresh expert demonstrations of the "
+                         f"preset: it needs the generated expert set, not demos={c.demos!r} (leave out "
+                         f"--demos, or --bc-heldout-steps 0)")
     if c.frames is not None and (not isinstance(c.frames, int) or c.frames < 1):
         raise InputError(f"frames must be a positive integer; got {c.frames!r}")
     if c.frames_per_batch % c.num_envs:

@@ -66,6 +66,12 @@ from mixture.training.metrics import MetricsLog
 from mixture.training.stats import bootstrap_iqm, iqm
 
 EVAL_SEED_OFFSET = 1_000_003
+#: the held-out expert set of ``bc_heldout_steps``: env ``i`` of a set seeded ``s`` plays stream ``s + i``, so
+#: the training set (seed 0, at most 256 envs) and the evaluations (``seed + EVAL_SEED_OFFSET + 7919 * it``)
+#: never meet these streams in practice
+HELDOUT_DEMO_SEED = 2_000_003
+#: segments per forward of the held-out BC probe
+PROBE_CHUNK = 256
 
 
 class NonFiniteLossError(RuntimeError):
@@ -118,18 +124,21 @@ def demo_cache_dir() -> Path:
     return Path(os.environ.get("MIXTURE_CACHE", Path.home() / ".cache" / "mixture")) / "demos"
 
 
-def obtain_demos(cfg: TrainConfig, overrides: dict, progress: bool = False, log=print) -> TensorDictBase:
-    """Load ``cfg.demos`` (validated against the env), or generate the expert dataset for the preset and
-    cache it (atomically) under ``$MIXTURE_CACHE/demos``."""
+def obtain_demos(cfg: TrainConfig, overrides: dict, progress: bool = False, log=print, *,
+                 timesteps: int | None = None, seed: int = 0) -> TensorDictBase:
+    """Load ``cfg.demos`` (validated against the env), or generate the expert dataset for the preset
+    (``timesteps``, default ``cfg.demo_timesteps``, with expert / env seed ``seed``) and cache it
+    (atomically) under ``$MIXTURE_CACHE/demos``."""
     from mixture.data import DatasetError, generate_demos, load_demos, save_demos
 
     env_cfg = resolve(cfg.env, **overrides)
     if cfg.demos:
         return load_demos(cfg.demos, env_cfg)
+    timesteps = cfg.demo_timesteps if timesteps is None else timesteps
     comm = overrides.get("comm_size")
     base = {k: v for k, v in overrides.items() if k not in ("comm_size", "null_message")}
     tag = "_".join(f"{k}{v}" for k, v in sorted(base.items()))
-    name = f"{cfg.env}{'_' + tag if tag else ''}_t{cfg.demo_timesteps}_s0"
+    name = f"{cfg.env}{'_' + tag if tag else ''}_t{timesteps}_s{seed}"
     if comm:
         name += f"_comm{comm}{'null' if overrides.get('null_message') else ''}"
     path = demo_cache_dir() / name
@@ -140,8 +149,8 @@ def obtain_demos(cfg: TrainConfig, overrides: dict, progress: bool = False, log=
         except DatasetError as err:  # written by another mixture version, or damaged: regenerate it
             log(f"cached demonstrations at {path} are unusable ({err}); regenerating")
             stale = True
-    log(f"generating {cfg.demo_timesteps} expert demonstration steps for {cfg.env} -> {path}")
-    td = generate_demos(cfg.env, cfg.demo_timesteps, seed=0, comm_size=comm,
+    log(f"generating {timesteps} expert demonstration steps for {cfg.env} -> {path}")
+    td = generate_demos(cfg.env, timesteps, seed=seed, comm_size=comm,
                         null_message=bool(overrides.get("null_message")), progress=progress, **base)
     try:
         save_demos(td, path, overwrite=stale)
@@ -316,6 +325,16 @@ class Trainer:
                 self.disc_samplers = [ReplaySampler(self.demo_flat, g, bs) for g in self.gens]
             mb = min(cfg.segments_per_minibatch, self.demo_segments.shape[0])
             self.bc_samplers = [ReplaySampler(self.demo_segments, g, mb) for g in self.gens]
+        self.heldout_segments = self.probe_segments = None
+        if cfg.bc_heldout_steps:
+            if self.demos is None:
+                raise InputError(f"bc_heldout_steps > 0 scores the policy's BC loss on held-out expert "
+                                 f"demonstrations; algorithm {cfg.algo!r} with bc {cfg.bc!r} uses none")
+            from mixture.data.segments import split_segments
+            held = obtain_demos(cfg, self.overrides, self.progress, self.log, timesteps=cfg.bc_heldout_steps,
+                                seed=HELDOUT_DEMO_SEED)
+            self.heldout_segments = split_segments(held, cfg.bc_segment_len or cfg.segment_len)
+            self.probe_segments = self.demo_segments[: self.heldout_segments.shape[0]]
         self._rollout_samplers: dict[str, list[ReplaySampler]] = {}  # made at the first update
 
     disc_sampler = property(lambda self: self.disc_samplers[0])
@@ -572,8 +591,37 @@ class Trainer:
                 length, won = first_episodes(env, actor)
             results = [episode_stats(length[k * episodes : (k + 1) * episodes],
                                      won[k * episodes : (k + 1) * episodes]) for k in range(self.S)]
+        if self.heldout_segments is not None:
+            for r, probe in zip(results, self._bc_probe()):
+                r.update(probe)
         self.timings["evaluate"] += time.perf_counter() - t0
         return results
+
+    @torch.no_grad()
+    def _bc_probe(self) -> list[dict]:
+        """Each seed's ``loss_bc`` (the online BC term: per group the agent-mean NLL of the expert's actions
+        over real steps, summed over groups; segments from a zero state) on the held-out expert segments
+        (``bc_heldout_loss``) and on as many of the training segments (``bc_train_loss``); a list of ``S``
+        dicts. Draws nothing from the training streams (their states are restored)."""
+        from mixture.data.segments import MASK_KEY
+
+        rng = torch.get_rng_state()
+        states = None if self.rngs is None else [g.get_state() for g in self.rngs]
+        out = {}
+        probes = (("bc_train_loss", self.probe_segments), ("bc_heldout_loss", self.heldout_segments))
+        for name, segs in probes:
+            total, weight = torch.zeros(self.S), 0
+            for i in range(0, segs.shape[0], PROBE_CHUNK):
+                part = segs[i : i + PROBE_CHUNK]
+                w = int(part.get(MASK_KEY).sum())
+                res = self._call_mb(lambda m, b: self.bc_loss(b), self._sources([part] * self.S))
+                total += res["loss_bc"].reshape(self.S) * w
+                weight += w
+            out[name] = total / max(weight, 1)
+        torch.set_rng_state(rng)
+        for g, st in zip(self.rngs or [], states or []):
+            g.set_state(st)
+        return [{k: float(v[j]) for k, v in out.items()} for j in range(self.S)]
 
     def member_state_dict(self, k: int) -> dict:
         """Seed ``k``'s checkpoint, in a solo run's format (``mixture eval`` reads it; a solo run's also
@@ -807,6 +855,9 @@ class Trainer:
         }
         if self.demos is not None:
             summary["expert_episode_len_mean"] = float(episode_lengths(self.demos).float().mean())
+        for key in ("bc_train_loss", "bc_heldout_loss"):
+            if key in ev:
+                summary[key] = ev[key]
         return summary
 
     def write_summary(self) -> dict:

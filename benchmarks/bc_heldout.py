@@ -1,0 +1,98 @@
+"""Does a run's policy fit its demonstrations better than fresh ones? BC loss on its demos vs held-out ones.
+
+    python benchmarks/bc_heldout.py --run runs/hard/fc20_paper_s0 [--checkpoints best last]
+
+For each checkpoint of ``--run``: the behaviour-cloning loss (``BCLoss``, the online term ``loss_bc`` of
+training: per group, the agent-mean of ``-log pi(a_expert | history)`` over real steps, summed over groups)
+on every segment of
+
+* ``train``: the run's own demonstration set (the cached expert set of ``mixture train``, or ``--demos``);
+* ``heldout``: a fresh expert set of ``--heldout-steps`` steps (default 10,000) of the same preset generated
+  with ``--heldout-seed`` (default ``HELDOUT_DEMO_SEED`` of ``mixture train --bc-heldout-steps``: env
+  streams far from the training set's, other expert rolls), which the policy never saw; the training
+  set is scored on as many segments (its first episodes), so both estimates cost the same.
+
+Segments start from a zero hidden state, as the online BC minibatches do. A gap ``heldout - train`` that grows
+from checkpoint to checkpoint while the training loss falls is what overfitting the demonstrations looks like;
+the same gap on a run that plays well is the control. Prints one row per checkpoint and a last JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import torch
+
+
+@torch.no_grad()
+def bc_nll(bc_loss, segments, chunk: int = 256) -> float:
+    """Mean ``loss_bc`` over ``segments`` ``[n_seg, L]``, each chunk weighted by its real steps."""
+    from mixture.data.segments import MASK_KEY
+
+    total, weight = 0.0, 0
+    for i in range(0, segments.shape[0], chunk):
+        part = segments[i:i + chunk]
+        w = int(part.get(MASK_KEY).sum())
+        total += float(bc_loss(part)["loss_bc"]) * w
+        weight += w
+    return total / max(weight, 1)
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", required=True)
+    p.add_argument("--checkpoints", nargs="+", default=["best", "last"])
+    p.add_argument("--heldout-seed", type=int, default=None)
+    p.add_argument("--heldout-steps", type=int, default=10_000)
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+
+    from mixture.data import generate_demos
+    from mixture.data.segments import split_segments
+    from mixture.objectives import BCLoss
+    from mixture.training.trainer import HELDOUT_DEMO_SEED, env_overrides, load_run, obtain_demos
+
+    if args.heldout_seed is None:
+        args.heldout_seed = HELDOUT_DEMO_SEED
+
+    cfg, policy, _ = load_run(args.run, args.checkpoints[0])
+    over = env_overrides(cfg)
+    train = obtain_demos(cfg, over, log=lambda *a: None)
+    if cfg.demos:
+        raise SystemExit("--run trained on a --demos set: no expert generator to draw a held-out set from")
+    base = {k: v for k, v in over.items() if k not in ("comm_size", "null_message")}
+    held = generate_demos(cfg.env, args.heldout_steps, seed=args.heldout_seed,
+                          comm_size=over.get("comm_size"), null_message=bool(over.get("null_message")),
+                          **base)
+    seg_len = cfg.bc_segment_len or cfg.segment_len
+    held_segs = split_segments(held, seg_len)
+    train_segs = split_segments(train.to_tensordict() if train.is_memmap() else train, seg_len)
+    sets = {"train": train_segs[:held_segs.shape[0]], "heldout": held_segs}
+    rows = []
+    print(f"{args.run}: {cfg.env} {cfg.algo}, {cfg.demo_timesteps} demo steps, segments of {seg_len}")
+    print(f"{'checkpoint':>10} {'frames':>9} {'train':>7} {'heldout':>8} {'gap':>6}")
+    for which in args.checkpoints:
+        _, policy, state = load_run(args.run, which)
+        policy.eval()
+        loss = BCLoss(policy)
+        row = {"checkpoint": which, "iteration": state.get("iteration"), "frames": state.get("frames"),
+               "eval_at_checkpoint": (state.get("last_eval") or {}).get("episode_len_mean")}
+        for name, segs in sets.items():
+            row[name] = bc_nll(loss, segs)
+        row["gap"] = row["heldout"] - row["train"]
+        rows.append(row)
+        print(f"{which:>10} {row['frames']:>9} {row['train']:7.3f} {row['heldout']:8.3f} {row['gap']:6.3f}")
+    out = {"benchmark": "bc_heldout", "run": args.run, "env": cfg.env, "heldout_seed": args.heldout_seed,
+           "heldout_steps": args.heldout_steps, "segments": held_segs.shape[0],
+           "demo_timesteps": cfg.demo_timesteps, "rows": rows}
+    print(json.dumps(out))
+    print(f"# reproduce: python benchmarks/bc_heldout.py --run {args.run} --checkpoints "
+          f"{' '.join(args.checkpoints)} --heldout-seed {args.heldout_seed} "
+          f"--heldout-steps {args.heldout_steps}")
+    return out
+
+
+if __name__ == "__main__":
+    main()

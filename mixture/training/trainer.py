@@ -70,6 +70,8 @@ EVAL_SEED_OFFSET = 1_000_003
 #: the training set (seed 0, at most 256 envs) and the evaluations (``seed + EVAL_SEED_OFFSET + 7919 * it``)
 #: never meet these streams in practice
 HELDOUT_DEMO_SEED = 2_000_003
+#: config fields a resumed run may change (``--resume``): where it writes and how many torch threads it uses
+RESUME_MAY_CHANGE = ("out", "threads")
 #: segments per forward of the held-out BC probe
 PROBE_CHUNK = 256
 
@@ -664,13 +666,19 @@ class Trainer:
         return state
 
     def _check_config(self, saved_json: str, k: int) -> None:
+        """Refuse to resume a checkpoint of another configuration; the run directory (``out``) and the torch
+        threads (``threads``: a machine's resource, e.g. a run moved to a bigger machine, at most float
+        rounding apart) may change."""
         saved = TrainConfig.from_json(saved_json)
         cfg = self.cfgs[k]
         if saved != cfg:
             diff = [f.name for f in saved.__dataclass_fields__.values()
-                    if getattr(saved, f.name) != getattr(cfg, f.name) and f.name != "out"]
+                    if getattr(saved, f.name) != getattr(cfg, f.name) and f.name not in RESUME_MAY_CHANGE]
             if diff:
                 raise InputError(f"--resume: the checkpoint was written with a different config ({diff})")
+            if saved.threads != cfg.threads and k == 0:
+                self.log(f"resuming with {cfg.threads} torch thread(s); the checkpoint was written with "
+                         f"{saved.threads}")
 
     def load_state_dict(self, state: dict) -> None:
         if self.S == 1 and "group" in state:

@@ -9,6 +9,7 @@ from trainopts import TINY, kill_after
 
 from mixture.algorithms import list_algorithms
 from mixture.cli import main
+from mixture.errors import InputError
 from mixture.training.config import DIFFICULTIES, make_config
 from mixture.training.metrics import read_metrics
 from mixture.training.trainer import NonFiniteLossError, Trainer
@@ -59,6 +60,21 @@ def test_resume_after_a_kill_matches_an_uninterrupted_run(tmp_path, monkeypatch)
     assert [r["iteration"] for r in read_metrics(tmp_path / "killed" / "metrics.csv")] == [0, 1, 2]
     Trainer(cfg, tmp_path / "killed").run(resume=True)
     assert _metrics(tmp_path / "killed") == _metrics(tmp_path / "full")
+
+
+def test_resume_refuses_another_config_but_not_other_threads(tmp_path, monkeypatch):
+    cfg = make_config("fc-5x5", "mixture", seed=5, **(TINY | {"iterations": 3}))
+    killed = Trainer(cfg, tmp_path / "run")
+    kill_after(killed, monkeypatch, 1)
+    with pytest.raises(KeyboardInterrupt):
+        killed.run()
+    with pytest.raises(InputError, match=r"different config \(\['lr'\]\)"):
+        Trainer(dataclasses.replace(cfg, lr=cfg.lr * 2), tmp_path / "run").run(resume=True)
+    logged = []
+    Trainer(dataclasses.replace(cfg, threads=2), tmp_path / "run", log=logged.append).run(resume=True)
+    assert [r["iteration"] for r in read_metrics(tmp_path / "run" / "metrics.csv")] == [0, 1, 2, 3]
+    assert any("resuming with 2 torch thread(s); the checkpoint was written with 1" in m for m in logged)
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["threads"] == 2
 
 
 def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):

@@ -49,7 +49,6 @@ def main(argv=None) -> dict:
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
 
-    from mixture.data import generate_demos
     from mixture.data.segments import split_segments
     from mixture.objectives import BCLoss
     from mixture.training.trainer import HELDOUT_DEMO_SEED, env_overrides, load_run, obtain_demos
@@ -58,17 +57,15 @@ def main(argv=None) -> dict:
         args.heldout_seed = HELDOUT_DEMO_SEED
 
     cfg, policy, _ = load_run(args.run, args.checkpoints[0])
-    over = env_overrides(cfg)
-    train = obtain_demos(cfg, over, log=lambda *a: None)
     if cfg.demos:
         raise SystemExit("--run trained on a --demos set: no expert generator to draw a held-out set from")
-    base = {k: v for k, v in over.items() if k not in ("comm_size", "null_message")}
-    held = generate_demos(cfg.env, args.heldout_steps, seed=args.heldout_seed,
-                          comm_size=over.get("comm_size"), null_message=bool(over.get("null_message")),
-                          **base)
+    over = env_overrides(cfg)
+    quiet = lambda *a: None  # noqa: E731
+    train = obtain_demos(cfg, over, log=quiet)  # the run's cached expert set
+    held = obtain_demos(cfg, over, log=quiet, timesteps=args.heldout_steps, seed=args.heldout_seed)
     seg_len = cfg.bc_segment_len or cfg.segment_len
     held_segs = split_segments(held, seg_len)
-    train_segs = split_segments(train.to_tensordict() if train.is_memmap() else train, seg_len)
+    train_segs = split_segments(train, seg_len)
     sets = {"train": train_segs[:held_segs.shape[0]], "heldout": held_segs}
     rows = []
     print(f"{args.run}: {cfg.env} {cfg.algo}, {cfg.demo_timesteps} demo steps, segments of {seg_len}")

@@ -78,7 +78,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="run directory (default runs/<algo>_<env>_s<seed>, with "
                    "--seeds runs/<algo>_<env>_seeds<first>-<last>)")
     p.add_argument("--logger", choices=["csv", "tensorboard", "wandb"], default="csv")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last checkpoint (the same config; --threads and "
+                   "--iterations / --frames may change: a finished run is extended)")
     p.add_argument("--demos", default=None, help="demonstration dataset (default: generate and cache the "
                    "expert's)")
     p.add_argument("--discriminator", choices=["mixed", "decentralized", "centralized"], default=None)

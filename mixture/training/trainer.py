@@ -70,8 +70,10 @@ EVAL_SEED_OFFSET = 1_000_003
 #: the training set (seed 0, at most 256 envs) and the evaluations (``seed + EVAL_SEED_OFFSET + 7919 * it``)
 #: never meet these streams in practice
 HELDOUT_DEMO_SEED = 2_000_003
-#: config fields a resumed run may change (``--resume``): where it writes and how many torch threads it uses
-RESUME_MAY_CHANGE = ("out", "threads")
+#: config fields a resumed run may change (``--resume``): where it writes, how many torch threads it uses and
+#: its budget (``iterations`` / ``frames``: nothing else depends on the total, so a run extended on resume
+#: computes what a run started with the longer budget does; the budget may not end before the checkpoint)
+RESUME_MAY_CHANGE = ("out", "threads", "iterations", "frames")
 #: segments per forward of the held-out BC probe
 PROBE_CHUNK = 256
 
@@ -367,7 +369,11 @@ class Trainer:
 
     @property
     def total_iterations(self) -> int:
-        c = self.cfg
+        return self._total_iterations(self.cfg)
+
+    def _total_iterations(self, c: TrainConfig) -> int:
+        """The iterations of ``c``'s budget: ``frames`` (when set, for the env-frame methods) or
+        ``iterations``."""
         if c.frames is not None and self.algo.ppo:
             return max(1, math.ceil(c.frames / c.frames_per_batch))
         return c.iterations
@@ -665,10 +671,12 @@ class Trainer:
             state["carrier"] = self.collector._carrier.clone()
         return state
 
-    def _check_config(self, saved_json: str, k: int) -> None:
-        """Refuse to resume a checkpoint of another configuration; the run directory (``out``) and the torch
-        threads (``threads``: a machine's resource, e.g. a run moved to a bigger machine, at most float
-        rounding apart) may change."""
+    def _check_config(self, saved_json: str, k: int, iteration: int) -> None:
+        """Refuse to resume a checkpoint (at ``iteration``) of another configuration. The run directory
+        (``out``), the torch threads (``threads``: a machine's resource, e.g. a run moved to a bigger
+        machine, at most float rounding apart) and the budget (``iterations`` / ``frames``: a finished run
+        is extended, an unfinished one lengthened or shortened, but not to end before ``iteration``) may
+        change."""
         saved = TrainConfig.from_json(saved_json)
         cfg = self.cfgs[k]
         if saved != cfg:
@@ -676,6 +684,14 @@ class Trainer:
                     if getattr(saved, f.name) != getattr(cfg, f.name) and f.name not in RESUME_MAY_CHANGE]
             if diff:
                 raise InputError(f"--resume: the checkpoint was written with a different config ({diff})")
+            before, after = self._total_iterations(saved), self._total_iterations(cfg)
+            if after < iteration:
+                raise InputError(f"--resume: the checkpoint is at iteration {iteration}, past the budget of "
+                                 f"{after} iterations asked for (--iterations / --frames); ask for at least "
+                                 f"{iteration}")
+            if k == 0 and after != before:
+                self.log(f"resuming with a budget of {after} iterations; the checkpoint was written for "
+                         f"{before} (at iteration {iteration})")
             if saved.threads != cfg.threads and k == 0:
                 self.log(f"resuming with {cfg.threads} torch thread(s); the checkpoint was written with "
                          f"{saved.threads}")
@@ -690,7 +706,7 @@ class Trainer:
         if self.S > 1 and list(state["seeds"]) != self.seeds:
             raise InputError(f"--resume: the group checkpoint holds seeds {state['seeds']}, not {self.seeds}")
         for k, m in enumerate(members):
-            self._check_config(m["config"], k)
+            self._check_config(m["config"], k, m["iteration"])
         first = members[0]
         self.iteration, self.frames = first["iteration"], first["frames"]
         self.train_time, self.timings = first["train_time"], first["timings"]
@@ -796,10 +812,11 @@ class Trainer:
     def run(self, resume: bool = False) -> dict:
         """Train to the end of the budget (continuing a killed run with ``resume=True``); returns the
         summary also written to ``summary.json`` (a group's: ``out/summary.json``)."""
-        for c, d in zip(self.cfgs, self.dirs):
+        for d in self.dirs:
             d.mkdir(parents=True, exist_ok=True)
+        resumed = resume and self.resume()  # refuses another config before config.json is touched
+        for c, d in zip(self.cfgs, self.dirs):
             atomic_write_text(c.to_json(), d / "config.json")
-        resumed = resume and self.resume()
         if not resumed:
             for m in self.metrics_logs:
                 m.truncate(0)

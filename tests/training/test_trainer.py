@@ -70,11 +70,58 @@ def test_resume_refuses_another_config_but_not_other_threads(tmp_path, monkeypat
         killed.run()
     with pytest.raises(InputError, match=r"different config \(\['lr'\]\)"):
         Trainer(dataclasses.replace(cfg, lr=cfg.lr * 2), tmp_path / "run").run(resume=True)
+    # a refused resume leaves config.json describing the checkpoint (mixture eval rebuilds from it)
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["lr"] == cfg.lr
     logged = []
     Trainer(dataclasses.replace(cfg, threads=2), tmp_path / "run", log=logged.append).run(resume=True)
     assert [r["iteration"] for r in read_metrics(tmp_path / "run" / "metrics.csv")] == [0, 1, 2, 3]
     assert any("resuming with 2 torch thread(s); the checkpoint was written with 1" in m for m in logged)
     assert json.loads((tmp_path / "run" / "config.json").read_text())["threads"] == 2
+
+
+def _weights(run):
+    state = torch.load(run / "checkpoints" / "last.pt", weights_only=False)
+    return {k: v for k, v in state["loss"].items() if v.is_floating_point()}
+
+
+@pytest.mark.parametrize("algo, budget", [("mixture", "iterations"), ("mixture", "frames"),
+                                          ("bc-dc", "iterations")])
+def test_resume_with_a_longer_budget_matches_a_run_started_with_it(algo, budget, tmp_path):
+    """A finished run resumed with a larger --iterations / --frames ends where a run started with that
+    budget ends: the same metrics row for row and the same last weights."""
+    def cfg_for(n):
+        given = {"iterations": n} if budget == "iterations" else {"frames": n * TINY["frames_per_batch"]}
+        return make_config("fc-5x5", algo, seed=6, **(TINY | given))
+
+    Trainer(cfg_for(3), tmp_path / "long").run()
+    assert Trainer(cfg_for(2), tmp_path / "short").run()["iterations"] == 2
+    logged = []
+    summary = Trainer(cfg_for(3), tmp_path / "short", log=logged.append).run(resume=True)
+    assert summary["iterations"] == 3
+    assert any("budget of 3 iterations; the checkpoint was written for 2 (at iteration 2)" in m
+               for m in logged)
+    assert _metrics(tmp_path / "short") == _metrics(tmp_path / "long")
+    short, long = _weights(tmp_path / "short"), _weights(tmp_path / "long")
+    assert short.keys() == long.keys()
+    assert all(torch.equal(short[k], long[k]) for k in long)
+    assert json.loads((tmp_path / "short" / "config.json").read_text())[budget] == getattr(cfg_for(3), budget)
+
+
+def test_resume_with_a_longer_budget_for_a_seed_group(tmp_path):
+    cfg = make_config("fc-5x5", "mixture", seed=0, **TINY)
+    Trainer(dataclasses.replace(cfg, iterations=3), tmp_path / "long", seeds=[0, 1]).run()
+    Trainer(cfg, tmp_path / "short", seeds=[0, 1]).run()
+    Trainer(dataclasses.replace(cfg, iterations=3), tmp_path / "short", seeds=[0, 1]).run(resume=True)
+    for k in (0, 1):
+        assert _metrics(tmp_path / "short" / f"seed_{k}") == _metrics(tmp_path / "long" / f"seed_{k}")
+
+
+def test_resume_refuses_a_budget_that_ends_before_the_checkpoint(tmp_path):
+    cfg = make_config("fc-5x5", "mixture", seed=5, **TINY)
+    Trainer(cfg, tmp_path / "run").run()
+    with pytest.raises(InputError, match=r"checkpoint is at iteration 2, past the budget of 1 iterations"):
+        Trainer(dataclasses.replace(cfg, iterations=1), tmp_path / "run").run(resume=True)
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["iterations"] == 2
 
 
 def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):

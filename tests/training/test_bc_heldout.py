@@ -78,3 +78,43 @@ def test_the_probe_is_refused_where_it_has_nothing_to_score(tmp_path):
         make_config("pp-5x5", "mixture", bc_heldout_steps=100, demos="some/set")
     with pytest.raises(InputError, match="algorithm 'marl' with bc 'none' uses none"):
         Trainer(make_config("pp-5x5", "marl", seed=0, bc_heldout_steps=HELD, **SMALL), tmp_path / "marl")
+
+
+def test_the_benchmarks_per_group_nll_adds_up_to_the_bc_loss():
+    """``benchmarks/bc_heldout.py --per-group``: each group's NLL per agent-step times its agents sums to
+    ``loss_bc`` (every agent of a step shares its mask), and the burning / clear split averages back to the
+    group's NLL with the share of burning agent-steps counted from the label directly. (A policy evaluated
+    outside the loss's recurrent mode runs every step from a zero state and fails the first check.)"""
+    import sys
+    from pathlib import Path
+
+    from mixture.data.segments import MASK_KEY
+    from mixture.envs import resolve
+    from mixture.modules import make_policy
+
+    bench = Path(__file__).resolve().parents[2] / "benchmarks"
+    sys.path.insert(0, str(bench))
+    try:
+        import bc_heldout
+    finally:
+        sys.path.remove(str(bench))
+    torch.manual_seed(0)
+    spec = resolve("fc-5x5", own_cell_fire_label=True)
+    policy = make_policy(spec, 16)
+    segs = split_segments(generate_demos("fc-5x5", 300, seed=0, own_cell_fire_label=True), 8)
+    opt = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    for _ in range(20):  # a little cloning, so that the policy's outputs depend on the history
+        opt.zero_grad()
+        BCLoss(policy)(segs)["loss_bc"].backward()
+        opt.step()
+    got = bc_heldout.nll_by_group(policy, segs, chunk=7)
+    with torch.no_grad():
+        want = BCLoss(policy)(segs)["loss_bc"].item()
+    n = {g: segs.get((g, "action")).shape[-1] for g in ("perception", "action")}
+    assert sum(n[g] * got[g] for g in n) == pytest.approx(want, rel=1e-5)
+    mask = segs.get(MASK_KEY).float().unsqueeze(-1)
+    burning = segs.get(("action", "own_cell_fire")).reshape(mask.shape[:2] + (n["action"],)).float()
+    share = float((burning * mask).sum() / (mask.expand_as(burning)).sum())
+    assert 0 < share < 1
+    mixed = share * got["action|burning"] + (1 - share) * got["action|clear"]
+    assert mixed == pytest.approx(got["action"], rel=1e-5)

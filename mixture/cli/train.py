@@ -114,7 +114,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.set_defaults(func=cmd_eval)
 
     pl = sub.add_parser("plot", help="training curves (steps to finish, IQM bands across seeds)")
-    pl.add_argument("run_dirs", nargs="+")
+    pl.add_argument("run_dirs", nargs="+", metavar="[LABEL=]RUN_DIR",
+                    help="run (or --seeds group) directories; runs of one env and label share a line (the "
+                    "label defaults to the algorithm: LABEL=DIR sets it, e.g. to compare two configs)")
     pl.add_argument("--out", required=True, help="PNG file")
     pl.set_defaults(func=cmd_plot)
 
@@ -265,9 +267,27 @@ def expand_groups(run_dirs) -> list[Path]:
     return out
 
 
+def labelled_run_dirs(items) -> tuple[list[Path], list[str | None]]:
+    """``[LABEL=]DIR`` arguments of ``mixture plot`` -> (run directories, a group expanded to its seeds;
+    their labels, None where none is given). An argument that is an existing path is a directory even if
+    it holds ``=``."""
+    dirs, labels = [], []
+    for item in items:
+        label, sep, path = item.partition("=")
+        if not sep or Path(item).exists():
+            label, path = None, item
+        elif not label:
+            raise InputError(f"mixture plot: empty label in {item!r} (LABEL=RUN_DIR)")
+        expanded = expand_groups([path])
+        dirs += expanded
+        labels += [label] * len(expanded)
+    return dirs, labels
+
+
 def cmd_plot(args) -> int:
     from mixture.training.plot import plot_runs
 
-    plot_runs(expand_groups(args.run_dirs), args.out)
+    dirs, labels = labelled_run_dirs(args.run_dirs)
+    plot_runs(dirs, args.out, labels)
     print(f"wrote {args.out}")
     return 0

@@ -26,26 +26,32 @@ EXPERT_REFERENCE = {
 }
 
 
-def _curves(run_dirs):
+def _curves(run_dirs, labels=None):
+    """``{(env, label): [(frames, episode_len_mean), ...]}``, one entry per run; ``label`` is the run's
+    entry of ``labels`` or, where that is None (or no labels are given), its algorithm."""
     groups = defaultdict(list)
-    for d in run_dirs:
+    labels = [None] * len(run_dirs) if labels is None else list(labels)
+    if len(labels) != len(run_dirs):
+        raise ValueError(f"{len(labels)} labels for {len(run_dirs)} run directories")
+    for d, label in zip(run_dirs, labels):
         d = Path(d)
         cfg = json.loads((d / "config.json").read_text())
         rows = [r for r in read_metrics(d / "metrics.csv") if "episode_len_mean" in r]
-        groups[(cfg["env"], cfg["algo"])].append(([r["frames"] for r in rows],
-                                                   [r["episode_len_mean"] for r in rows]))
+        groups[(cfg["env"], label or cfg["algo"])].append(([r["frames"] for r in rows],
+                                                           [r["episode_len_mean"] for r in rows]))
     return groups
 
 
-def plot_runs(run_dirs, out: str | Path) -> Path:
-    """Write a PNG of every run's evaluation curve to ``out``; runs of the same (env, algo) are pooled
-    into an IQM line with a 95 % bootstrap band."""
+def plot_runs(run_dirs, out: str | Path, labels=None) -> Path:
+    """Write a PNG of every run's evaluation curve to ``out``; runs of the same env and label (by default
+    the algorithm; ``labels``: one per run directory, None for the default) are pooled into an IQM line
+    with a 95 % bootstrap band."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups = _curves(run_dirs)
+    groups = _curves(run_dirs, labels)
     envs = sorted({e for e, _ in groups})
     fig, axes = plt.subplots(1, len(envs), figsize=(5 * len(envs), 3.6), squeeze=False)
     for ax, env in zip(axes[0], envs):

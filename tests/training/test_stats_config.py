@@ -1,8 +1,11 @@
+import json
+
 import numpy as np
 import pytest
 from scipy.stats import trim_mean
 
 from mixture.algorithms import list_algorithms
+from mixture.errors import InputError
 from mixture.training.checkpoint import atomic_save, load_checkpoint
 from mixture.training.config import TrainConfig, make_config
 from mixture.training.stats import bootstrap_iqm, iqm
@@ -82,3 +85,47 @@ def test_atomic_save_keeps_the_old_file_when_the_write_fails(tmp_path):
         atomic_save({"a": Boom()}, path)
     assert load_checkpoint(path) == {"a": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["ck.pt"]
+
+
+def _fake_run(d, env, algo, values):
+    """A run directory with ``config.json`` and an evaluation every 100 frames of ``values``."""
+    from mixture.training.metrics import MetricsLog
+
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"env": env, "algo": algo}))
+    log = MetricsLog(d / "metrics.csv")
+    for i, v in enumerate(values):
+        log.write({"iteration": i, "frames": 100 * i, "episode_len_mean": v})
+        log.write({"iteration": i, "frames": 100 * i + 50, "loss_bc": 1.0})  # a row without evaluation
+    log.close()
+    return d
+
+
+def test_plot_pools_runs_by_env_and_label(tmp_path):
+    """``mixture plot [LABEL=]DIR ...``: runs of one env and algorithm share a line unless labels part them;
+    each line carries the runs' own evaluations."""
+    from mixture.cli import main
+    from mixture.cli.train import labelled_run_dirs
+    from mixture.training.plot import _curves
+
+    a = _fake_run(tmp_path / "a", "fc-20x20", "mixture", [80.0, 60.0, 50.0])
+    b = _fake_run(tmp_path / "b", "fc-20x20", "mixture", [80.0, 70.0, 75.0])
+    c = _fake_run(tmp_path / "c", "pp-5x5", "bc-dc", [20.0, 10.0])
+    pooled = _curves([a, b, c])
+    assert sorted(pooled) == [("fc-20x20", "mixture"), ("pp-5x5", "bc-dc")]
+    assert [v for _, v in pooled[("fc-20x20", "mixture")]] == [[80.0, 60.0, 50.0], [80.0, 70.0, 75.0]]
+    assert pooled[("pp-5x5", "bc-dc")][0][0] == [0, 100]
+
+    dirs, labels = labelled_run_dirs([f"200k demos={a}", f"10k={b}", str(c)])
+    assert dirs == [a, b, c] and labels == ["200k demos", "10k", None]
+    parted = _curves(dirs, labels)
+    assert sorted(parted) == [("fc-20x20", "10k"), ("fc-20x20", "200k demos"), ("pp-5x5", "bc-dc")]
+    assert [v for _, v in parted[("fc-20x20", "200k demos")]] == [[80.0, 60.0, 50.0]]
+
+    odd = tmp_path / "x=y"  # an existing path holding "=" is a directory, not a label
+    _fake_run(odd, "pp-5x5", "mixture", [30.0])
+    assert labelled_run_dirs([str(odd)]) == ([odd], [None])
+    with pytest.raises(InputError, match="empty label"):
+        labelled_run_dirs([f"={a}"])
+    assert main(["plot", f"200k={a}", f"10k={b}", "--out", str(tmp_path / "p.png")]) == 0
+    assert (tmp_path / "p.png").stat().st_size > 0

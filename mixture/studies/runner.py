@@ -339,6 +339,22 @@ def _fmt_time(s: float) -> str:
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
+def _merge_claims(old: list[dict], new: list[dict]) -> list[dict]:
+    """The claims of a study record after a run of ``new`` (a selection of the study) over ``old``: a claim
+    in both is judged on the presets of both (``presets`` empty: on all of them), so running a study one
+    preset at a time records each claim with every preset it was run on."""
+    by_key = {(c["kind"], c["arm"]): c for c in old}
+    merged = []
+    for c in new:
+        o = by_key.pop((c["kind"], c["arm"]), None)
+        if o is not None:
+            both = [] if not o.get("presets") or not c.get("presets") else [
+                p for p in o["presets"] if p not in c["presets"]] + list(c["presets"])
+            c = {**c, "presets": both}
+        merged.append(c)
+    return list(by_key.values()) + merged
+
+
 def record_study(study: Study, out: Path) -> Path:
     """Write ``OUT/studies/<name>.json``; seeds already recorded there are kept (a report covers them)."""
     from mixture.training.checkpoint import atomic_write_text
@@ -353,9 +369,7 @@ def record_study(study: Study, out: Path) -> Path:
                 data["presets"])
             names = {a["name"] for a in data["arms"]}
             data["arms"] = [a for a in old.get("arms", []) if a["name"] not in names] + list(data["arms"])
-            cnames = {(c["kind"], c["arm"]) for c in data["claims"]}
-            data["claims"] = [c for c in old.get("claims", [])
-                              if (c["kind"], c["arm"]) not in cnames] + list(data["claims"])
+            data["claims"] = _merge_claims(old.get("claims", []), data["claims"])
         except (OSError, ValueError):
             pass
     from mixture.studies.registry import STUDIES
@@ -366,6 +380,10 @@ def record_study(study: Study, out: Path) -> Path:
         data["arms"] = sorted(data["arms"], key=lambda a: rank.get(a["name"], len(rank)))
         order = {p: i for i, p in enumerate(entry.presets)}
         data["presets"] = sorted(data["presets"], key=lambda p: order.get(p, len(order)))
+        crank = {(c.kind, c.arm): i for i, c in enumerate(entry.claims)}
+        data["claims"] = sorted(data["claims"], key=lambda c: crank.get((c["kind"], c["arm"]), len(crank)))
+        for c in data["claims"]:
+            c["presets"] = sorted(c.get("presets", []), key=lambda p: order.get(p, len(order)))
     atomic_write_text(json.dumps(data, indent=2, sort_keys=True), path)
     return path
 

@@ -94,3 +94,16 @@ def test_run_study_with_an_archive_restores_it_first_and_keeps_what_is_done(tmp_
     run_study(ours, src, archive=new, log=lines.append)
     assert sorted(p.name for p in (new / "fc-5x5" / "ours" / "seed_0").iterdir()) == [
         "config.json", "metrics.csv", "summary.json"]
+
+
+def test_a_study_run_one_preset_at_a_time_records_each_claim_on_every_preset_it_ran(tmp_path):
+    # fig8 judges "MIM does not hurt PP and PCP" on pp-5x5 and pcp-5x5: run (recorded) one preset at a time,
+    # in any order, the record must hold the registry's claims, not only the last selection's
+    from mixture.studies.registry import STUDIES
+
+    full = STUDIES["fig8"]
+    for preset in ("pcp-5x5", "fc-5x5", "pp-5x5", "pcp-5x5"):
+        path = record_study(select(full, presets=[preset]), tmp_path)
+    data = json.loads(path.read_text())
+    assert data["claims"] == json.loads(json.dumps(full.to_dict()))["claims"]
+    assert data["presets"] == list(full.presets)

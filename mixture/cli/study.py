@@ -110,7 +110,7 @@ def cmd_show(args) -> int:
             h = task_hours(p, t)
             known += h or 0.0
             unknown += h is None
-            est = f", ~{h:.1f} h (from this study's finished runs)" if h is not None else ""
+            est = f", ~{h:.1f} h (from finished runs of this arm and difficulty)" if h is not None else ""
             print(f"  {t.name} ({'resume' if t.resume else 'new'}{', group' if t.group else ''}{est})")
         if p.trials:
             print(f"estimated compute left: {known:.1f} task-hours for {len(p.trials) - unknown} tasks"

@@ -236,6 +236,26 @@ def plan(study: Study, out: str | os.PathLike) -> Plan:
     return Plan(study, out, trials, done)
 
 
+def _finished_elsewhere(p: Plan, arm: str) -> list[tuple[str, str, int]]:
+    """Finished runs of ``arm`` under ``p.out`` on presets outside ``p``'s selection (a study run one preset
+    at a time, or another study sharing the directory: arms of the same name are the same runs)."""
+    from mixture.training.config import TrainConfig
+
+    found = []
+    for d in sorted(p.out.glob(f"*/{arm}/seed_*")):
+        preset, seed = d.parent.parent.name, d.name.removeprefix("seed_")
+        if preset in p.study.presets or not seed.isdigit():
+            continue
+        try:  # a run's own config; a run rebuilt from a report's CSVs has none: the study's for that preset
+            cfg = (TrainConfig.from_json((d / "config.json").read_text()) if (d / "config.json").exists()
+                   else trial_config(p.study, preset, p.study.arm(arm), int(seed), d))
+        except (OSError, ValueError, TypeError, InputError):
+            continue
+        if run_done(cfg, d):
+            found.append((preset, arm, int(seed)))
+    return found
+
+
 def task_hours(p: Plan, t: Trial) -> float | None:
     """Estimated wall hours of task ``t``: the training time of a finished run of the same arm at the same
     difficulty under ``p.out`` (a group's time for a group of as many seeds), minus what a resumed task has
@@ -243,7 +263,7 @@ def task_hours(p: Plan, t: Trial) -> float | None:
     from mixture.training.config import difficulty_of
 
     times = []
-    for preset, arm, seed in p.done:
+    for preset, arm, seed in p.done + _finished_elsewhere(p, t.arm):
         if arm != t.arm or difficulty_of(preset) != difficulty_of(t.preset):
             continue
         arm_dir = p.out / preset / arm

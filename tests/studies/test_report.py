@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mixture.errors import InputError
-from mixture.studies import Arm, Claim, Study, plan, trial_config
+from mixture.studies import Arm, Claim, Study, plan, select, trial_config
 from mixture.studies.report import report
 from mixture.training.checkpoint import atomic_save
 from mixture.training.stats import bootstrap_iqm, iqm_ci, iqm_diff_ci
@@ -153,6 +153,11 @@ def test_a_task_is_estimated_from_the_wall_time_of_a_finished_run_of_its_arm(tmp
     hours = {(t.arm, tuple(t.seeds)): task_hours(p, t) for t in p.trials}
     assert hours[("ours", (1, 2))] == pytest.approx(1.0)  # two seeds' worth
     assert hours[("base", (0, 1, 2))] is None  # no finished run of that arm to go by
+    # the same from a study run on another preset of the same difficulty (here: one preset at a time)
+    other = _study(presets=("fc-5x5", "pp-5x5"))
+    p = plan(select(other, presets=["pp-5x5"]), tmp_path)
+    hours = {(t.arm, tuple(t.seeds)): task_hours(p, t) for t in p.trials}
+    assert hours[("ours", (0, 1, 2))] == pytest.approx(1.5) and hours[("base", (0, 1, 2))] is None
 
 
 def test_a_comparison_of_two_arms_that_never_learned_says_so(tmp_path):

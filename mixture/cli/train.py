@@ -96,6 +96,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "gradient norm at this value (5.0, the paper's Table 4), or 'none' (the original's "
                    "medium / hard runs)")
     p.add_argument("--greedy-eval", action="store_true", help="evaluate with argmax actions")
+    p.add_argument("--comm-memory", action="store_true", help="not the paper's: a per-class GRU after the "
+                   "channel, so each agent remembers the messages it received")
     p.add_argument("--fast", action="store_true", help="the fast profile: 256 envs, 16384 frames per "
                    "iteration, 128-segment minibatches (16x the paper's on 5x5, 4x elsewhere), 3x learning "
                    "rate, 2 threads, 1 PPO epoch on 5x5 (3 elsewhere); see docs/training.md; explicit flags "
@@ -160,6 +162,7 @@ def config_from_args(args):
     overrides = {k: getattr(args, k) for k in (
         "frames", "discriminator", "comm", "bc", "demos", "logger", *OVERRIDES)}
     overrides["greedy_eval"] = args.greedy_eval
+    overrides["comm_memory"] = args.comm_memory
     overrides["max_grad_norm"] = args.max_grad_norm
     if args.fast:
         overrides = fast_overrides(args.env, args.algo, overrides)

@@ -92,24 +92,40 @@ class RecurrentEncoder(TensorDictModuleBase):
     (optional, zeros), ``"is_init"`` ``[*B, 1]`` bool (optional, no reset).
     Keys written: ``(g, "embedding")`` ``[*B, n_g, H]`` (the GRU output, i.e. agent i's message ``h_i``)
     and ``("next", g, "rhs")`` ``[*B, n_g, 1, H]``.
+
+    ``in_key`` / ``out_key`` / ``state_key`` (with ``in_dims``, the per-group input width) rename the three
+    entries, so the same module also serves as the receivers' memory of the channel
+    (:func:`comm_memory`): ``(g, "comm_embedding")`` in, the same key out, state ``(g, "comm_rhs")``.
     """
 
-    def __init__(self, spec: AgentGroups, hidden: int = 64, *, validate: bool = True) -> None:
+    def __init__(
+        self,
+        spec: AgentGroups,
+        hidden: int = 64,
+        *,
+        validate: bool = True,
+        in_key: str = "observation",
+        out_key: str = "embedding",
+        state_key: str = "rhs",
+        in_dims: dict[str, int] | None = None,
+    ) -> None:
         super().__init__()
         self.spec = spec
         self.hidden = hidden
         self.validate = validate
-        self.nets = nn.ModuleDict({g: _GroupRecurrentEncoder(spec.obs_dims[g], hidden) for g in spec.groups})
-        self.in_keys = [k for g in spec.groups for k in ((g, "observation"), (g, "rhs"))] + ["is_init"]
-        self.out_keys = [k for g in spec.groups for k in ((g, "embedding"), ("next", g, "rhs"))]
+        self.in_key, self.out_key, self.state_key = in_key, out_key, state_key
+        self.in_dims = dict(spec.obs_dims if in_dims is None else in_dims)
+        self.nets = nn.ModuleDict({g: _GroupRecurrentEncoder(self.in_dims[g], hidden) for g in spec.groups})
+        self.in_keys = [k for g in spec.groups for k in ((g, in_key), (g, state_key))] + ["is_init"]
+        self.out_keys = [k for g in spec.groups for k in ((g, out_key), ("next", g, state_key))]
 
     def _obs(self, td: TensorDictBase, g: str) -> torch.Tensor:
-        key = (g, "observation")
+        key = (g, self.in_key)
         if self.validate:
             return check_tensor(
                 td,
                 key,
-                (self.spec.teams[g], self.spec.obs_dims[g]),
+                (self.spec.teams[g], self.in_dims[g]),
                 what=type(self).__name__,
                 dtype_float=True,
             )
@@ -124,7 +140,7 @@ class RecurrentEncoder(TensorDictModuleBase):
             n, H = self.spec.teams[g], self.hidden
             net = self.nets[g]
             obs = self._obs(td, g)
-            rhs = td.get((g, "rhs"), None)
+            rhs = td.get((g, self.state_key), None)
             if rec:
                 *B, T = td.batch_size
                 M = int(torch.Size(B).numel()) * n
@@ -145,14 +161,18 @@ class RecurrentEncoder(TensorDictModuleBase):
                     h = h * (~is_init).unsqueeze(-1).to(h.dtype)
                 x = torch.relu(net.encoder(obs))
                 y = net.step(x.reshape(-1, H), h.reshape(-1, H)).reshape(*obs.shape[:-1], H)
-            td.set((g, "embedding"), y)
+            td.set((g, self.out_key), y)
             ensure_group(td, ("next",), g, n)  # agent dim: docs/torchrl_notes.md#nested-groups-under-next
-            td.set(("next", g, "rhs"), y.unsqueeze(-2))
+            td.set(("next", g, self.state_key), y.unsqueeze(-2))
         return td
 
+    def state_spec(self) -> Composite:
+        """``Composite`` of the zero state ``(g, state_key)`` ``[n_g, 1, H]`` of every group."""
+        return Composite({
+            g: Composite({self.state_key: Unbounded((n, 1, self.hidden))}, shape=(n,))
+            for g, n in self.spec.teams.items()
+        })
+
     def make_tensordict_primer(self) -> TensorDictPrimer:
-        """Primer writing zero ``(g, "rhs")`` ``[n_g, 1, H]`` for every group at reset."""
-        specs = {
-            g: Composite(rhs=Unbounded((n, 1, self.hidden)), shape=(n,)) for g, n in self.spec.teams.items()
-        }
-        return TensorDictPrimer(Composite(specs), expand_specs=True, reset_key="_reset")
+        """Primer writing zero ``(g, state_key)`` ``[n_g, 1, H]`` for every group at reset."""
+        return TensorDictPrimer(self.state_spec(), expand_specs=True, reset_key="_reset")

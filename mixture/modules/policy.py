@@ -9,6 +9,12 @@ Keys written: ``(g, "embedding")`` (GRU output ``h_i``), ``(g, "comm_embedding")
 [``(g, "message_logits")``], ``(g, "action")`` [``(g, "message")``], ``(g, "action_log_prob")``,
 ``("next", g, "rhs")``.
 
+With ``comm_memory=True`` (not the paper's; docs/training.md#memory-of-the-channel---comm-memory) a second
+per-class ``Linear + ReLU -> GRU`` after the channel integrates what each agent received over time: its
+``(g, "comm_embedding")`` becomes that GRU's output, with its own state ``(g, "comm_rhs")``. In the paper's
+policy the channel comes after the GRU, so an agent cannot remember what it was told: what a receiver
+needs from a past message must stay in the sender's own GRU and be sent again.
+
 Inside a ``LossModule`` (recurrent mode) ``policy.evaluate(td)`` recomputes the logits over ``[B, T]``
 segments without sampling; ``policy.log_prob(td)`` gives the stored actions' joint log-probabilities.
 """
@@ -28,7 +34,7 @@ from mixture.modules.spec import AgentGroups
 
 
 class MixturePolicy(TensorDictSequential):
-    """``TensorDictSequential(RecurrentEncoder, comm, GroupHeads, CategoricalSampler)``."""
+    """``TensorDictSequential(RecurrentEncoder, comm, [memory,] GroupHeads, CategoricalSampler)``."""
 
     _owns_tensordict_primers = True  # get_primers_from_module: use our primer, do not collect children twice
 
@@ -39,10 +45,12 @@ class MixturePolicy(TensorDictSequential):
         comm,
         heads: GroupHeads,
         sampler: CategoricalSampler,
+        memory: RecurrentEncoder | None = None,
     ) -> None:
-        super().__init__(encoder, comm, heads, sampler)
+        super().__init__(encoder, comm, *([memory] if memory is not None else []), heads, sampler)
         # Not ``spec``: TorchRL collectors read a module's ``spec`` as its output spec.
         self.agent_groups = spec
+        self.has_memory = memory is not None
 
     @property
     def encoder(self) -> RecurrentEncoder:
@@ -53,8 +61,24 @@ class MixturePolicy(TensorDictSequential):
         return self.module[1]
 
     @property
+    def memory(self) -> RecurrentEncoder | None:
+        """The channel's memory (``comm_memory=True``), else ``None``."""
+        return self.module[2] if self.has_memory else None
+
+    @property
     def heads(self) -> GroupHeads:
-        return self.module[2]
+        return self.module[-2]
+
+    @property
+    def feature_dim(self) -> int:
+        """Width of ``(g, "comm_embedding")``, what the heads read."""
+        return self.memory.hidden if self.has_memory else self.comm.out_features
+
+    @property
+    def state_keys(self) -> list:
+        """The recurrent state entries ``(g, "rhs")`` [and ``(g, "comm_rhs")``] a step reads."""
+        mods = [self.encoder] + ([self.memory] if self.has_memory else [])
+        return [(g, m.state_key) for m in mods for g in self.agent_groups.groups]
 
     @property
     def hidden(self) -> int:
@@ -92,7 +116,11 @@ class MixturePolicy(TensorDictSequential):
         }
 
     def make_tensordict_primer(self) -> TensorDictPrimer:
-        return self.encoder.make_tensordict_primer()
+        """One primer for every recurrent state of the policy (``(g, "rhs")`` [, ``(g, "comm_rhs")``])."""
+        spec = self.encoder.state_spec()
+        if self.has_memory:
+            spec.update(self.memory.state_spec())
+        return TensorDictPrimer(spec, expand_specs=True, reset_key="_reset")
 
 
 def make_policy(
@@ -104,6 +132,7 @@ def make_policy(
     shuffle: bool = True,
     message_head: bool | None = None,
     validate: bool = True,
+    comm_memory: bool = False,
 ) -> MixturePolicy:
     """Build the per-class recurrent policy.
 
@@ -118,6 +147,8 @@ def make_policy(
             (docs/original.md#within-class-shuffling).
         message_head: add the discrete message head; default: iff ``spec.comm_size``.
         validate: check input keys, shapes and finiteness (clear errors).
+        comm_memory: a per-class ``Linear + ReLU -> GRU(width)`` after the channel (module docstring; not
+            the paper's). Needs a channel (``comm != "none"``).
     """
     spec = AgentGroups.coerce(spec)
     if message_head is False and spec.comm_size:
@@ -127,7 +158,15 @@ def make_policy(
     kwargs = (
         {"num_heads": num_heads} if comm == "attention" else {"shuffle": shuffle} if comm == "concat" else {}
     )
+    if comm_memory and comm == "none":
+        raise InputError("comm_memory needs a channel: comm is 'none'; choose 'attention' or 'concat'")
     encoder = RecurrentEncoder(spec, width, validate=validate)
     channel = make_comm(comm, spec, width, **kwargs)
-    heads = GroupHeads(spec, channel.out_features)
-    return MixturePolicy(spec, encoder, channel, heads, CategoricalSampler(spec))
+    memory = None
+    if comm_memory:
+        memory = RecurrentEncoder(
+            spec, width, validate=validate, in_key="comm_embedding", out_key="comm_embedding",
+            state_key="comm_rhs", in_dims={g: channel.out_features for g in spec.groups},
+        )
+    heads = GroupHeads(spec, memory.hidden if memory is not None else channel.out_features)
+    return MixturePolicy(spec, encoder, channel, heads, CategoricalSampler(spec), memory)

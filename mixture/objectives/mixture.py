@@ -218,7 +218,7 @@ class MixTURELoss(LossModule):
             return self.policy.evaluate(td.copy()), None
         if expert.batch_size[-1:] != td.batch_size[-1:] or expert.batch_dims != td.batch_dims:
             return self.policy.evaluate(td.copy()), self.policy.evaluate(expert.copy())
-        keys = list(self.policy.encoder.in_keys)
+        keys = list(self.policy.in_keys)
         a = td.select(*keys, strict=False)
         b = expert.select(*keys, strict=False)
         for key in keys:  # demos usually have no stored state: zeros (and no reset flag: False)

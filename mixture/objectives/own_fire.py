@@ -64,7 +64,7 @@ class OwnCellFireLoss(LossModule):
             raise InputError(f"OwnCellFireLoss: the policy has no group {group!r} "
                              f"(groups {list(policy.agent_groups.groups)}); it applies to FireCommander")
         self.policy, self.coef, self.group = policy, coef, group
-        self.head = nn.Linear(policy.comm.out_features, 1)
+        self.head = nn.Linear(policy.feature_dim, 1)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass

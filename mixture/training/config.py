@@ -98,6 +98,9 @@ class TrainConfig:
     # not the paper's: each action agent predicts whether its own cell burns (FireCommander; the env writes
     # the label with own_cell_fire_label=True, set automatically); mixture.objectives.own_fire
     own_fire_coef: float = 0.0
+    # not the paper's: a per-class GRU after the channel, so an agent remembers what it was told
+    # (mixture.modules.policy, docs/training.md#memory-of-the-channel---comm-memory)
+    comm_memory: bool = False
     # data
     demos: str | None = None
     demo_timesteps: int = 10_000
@@ -234,6 +237,11 @@ def validate(c: TrainConfig) -> None:
     if c.own_fire_coef > 0 and resolve(c.env).family != "fc":
         raise InputError(f"own_fire_coef > 0 predicts the action agents' own burning cell: it needs a "
                          f"FireCommander preset (fc-*), not {c.env!r}")
+    if not isinstance(c.comm_memory, bool):
+        raise InputError(f"comm_memory must be true or false; got {c.comm_memory!r}")
+    if c.comm_memory and c.comm == "none":
+        raise InputError(f"comm_memory remembers the channel's messages: it needs comm 'attention' or "
+                         f"'concat', and {c.algo!r} runs with comm 'none'")
     algo = get_algorithm(c.algo)
     if algo.reward == "gail" and c.discriminator == "none":
         raise InputError(f"algorithm {c.algo!r} needs a discriminator: mixed, decentralized or centralized")

@@ -259,7 +259,7 @@ class Trainer:
     def _make_loss(self) -> MixTURELoss:
         """One seed's modules and loss, initialised from torch's global RNG (seeded by the caller)."""
         cfg, algo, env_cfg = self.cfg, self.algo, self.env_cfg
-        policy = make_policy(env_cfg, cfg.width, cfg.comm, validate=False)
+        policy = make_policy(env_cfg, cfg.width, cfg.comm, validate=False, comm_memory=cfg.comm_memory)
         critic = make_critic(env_cfg, cfg.width, validate=False)
         disc = None
         if algo.reward == "gail":
@@ -923,7 +923,7 @@ def load_run(run_dir: str | os.PathLike, which: str = "best"):
     cfg = TrainConfig.from_json(cfg_path.read_text())
     state = load_checkpoint(run_dir / "checkpoints" / f"{which}.pt")
     env_cfg = resolve(cfg.env, **env_overrides(cfg))
-    policy = make_policy(env_cfg, cfg.width, cfg.comm)
+    policy = make_policy(env_cfg, cfg.width, cfg.comm, comm_memory=cfg.comm_memory)
     prefix = "policy."
     policy.load_state_dict({k[len(prefix):]: v for k, v in state["loss"].items() if k.startswith(prefix)})
     return cfg, policy, state

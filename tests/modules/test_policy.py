@@ -9,6 +9,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 
+from mixture.errors import InputError
 from mixture.modules import make_policy
 
 H = 16
@@ -66,31 +67,30 @@ def test_primer_carries_the_agent_dimension(fc_spec):
         assert primer.primers[g].shape == (n,)
 
 
-def _rollout_step_by_step(policy, spec, obs, resets, rhs0):
-    """Feed the policy one step at a time, carrying ("next", g, "rhs") -> (g, "rhs")."""
+def _rollout_step_by_step(policy, spec, obs, resets, state0):
+    """Feed the policy one step at a time, carrying ("next", g, k) -> (g, k) for every state key k."""
     B, T = resets.shape
-    rhs = dict(rhs0)
+    state = dict(state0)  # {(g, k): [B, n, 1, H]}
     steps = []
     for t in range(T):
         td = TensorDict(
-            {
-                g: TensorDict({"observation": obs[g][:, t], "rhs": rhs[g]}, [B, n])
-                for g, n in spec.teams.items()
-            },
-            [B],
+            {g: TensorDict({"observation": obs[g][:, t]}, [B, n]) for g, n in spec.teams.items()}, [B]
         )
+        for key, v in state.items():
+            td.set(key, v)
         td["is_init"] = resets[:, t, None]
         policy(td)
         steps.append(td)
-        rhs = {g: td["next", g, "rhs"] for g in spec.groups}
+        state = {key: td["next", key[0], key[1]] for key in state}
     return torch.stack(steps, dim=1)  # [B, T]
 
 
-@pytest.mark.parametrize("comm", ["attention", "concat", "none"])
+@pytest.mark.parametrize("comm,comm_memory", [("attention", False), ("concat", False), ("none", False),
+                                              ("attention", True), ("concat", True)])
 @pytest.mark.parametrize("mid_reset", [False, True])
-def test_step_and_sequence_modes_give_the_same_log_probs(comm, mid_reset):
+def test_step_and_sequence_modes_give_the_same_log_probs(comm, comm_memory, mid_reset):
     spec = make_spec("pcp-10x10")
-    policy = make_policy(spec, H, comm, shuffle=False)
+    policy = make_policy(spec, H, comm, shuffle=False, comm_memory=comm_memory)
     B, T = 3, 8
     obs = {g: torch.randn(B, T, n, spec.obs_dims[g]) for g, n in spec.teams.items()}
     resets = torch.zeros(B, T, dtype=torch.bool)
@@ -98,22 +98,61 @@ def test_step_and_sequence_modes_give_the_same_log_probs(comm, mid_reset):
     if mid_reset:
         resets[1, 3] = True  # an episode boundary inside a segment
         resets[2, 5] = True
-    rhs0 = {g: torch.randn(B, n, 1, H) for g, n in spec.teams.items()}  # stored state of the behaviour policy
-    collected = _rollout_step_by_step(policy, spec, obs, resets, rhs0)
+    keys = policy.state_keys
+    assert len(keys) == len(spec.groups) * (2 if comm_memory else 1)
+    # stored state of the behaviour policy
+    state0 = {(g, k): torch.randn(B, spec.teams[g], 1, H) for g, k in keys}
+    collected = _rollout_step_by_step(policy, spec, obs, resets, state0)
     # re-run as one [B, T] segment: only the stored state at step 0 and the is_init flags may matter
-    seg = collected.select(
-        *[(g, k) for g in spec.groups for k in ("observation", "rhs", "action")], "is_init"
-    )
-    for g in spec.groups:
-        seg[g, "rhs"][:, 1:] = 123.0  # later stored states must be ignored in recurrent mode
+    seg = collected.select(*[(g, k) for g in spec.groups for k in ("observation", "action")], *keys,
+                           "is_init")
+    for key in keys:
+        seg[key][:, 1:] = 123.0  # later stored states must be ignored in recurrent mode
     with set_recurrent_mode(True):
         evaluated = policy.evaluate(seg.clone())
     lps = policy.log_prob(evaluated)
     for g in spec.groups:
         torch.testing.assert_close(lps[g][0], collected[g, "action_log_prob"], atol=1e-5, rtol=1e-5)
-        torch.testing.assert_close(
-            evaluated["next", g, "rhs"], collected["next", g, "rhs"], atol=1e-5, rtol=1e-5
-        )
+    for key in keys:
+        torch.testing.assert_close(evaluated["next", key[0], key[1]], collected["next", key[0], key[1]],
+                                   atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("reset", [False, True])
+def test_comm_memory_is_a_gru_over_what_was_received(fc_spec, reset):
+    """A step with the channel's memory, against the formula written out with ``nn.GRUCell``:
+    ``c_t = GRU(ReLU(W e_t + b), c_{t-1})``, ``e_t`` the channel's output, the heads reading ``c_t``."""
+    policy = make_policy(fc_spec, H, "attention", comm_memory=True)
+    td = make_batch(fc_spec, (5,), H, training=False)
+    for g, n in fc_spec.teams.items():
+        td[g, "comm_rhs"] = torch.randn(5, n, 1, H)
+    td["is_init"] = torch.full((5, 1), reset)
+    out = policy(td.clone())
+    ref = policy.comm(policy.encoder(td.clone()))  # the channel's output e_t
+    for g, n in fc_spec.teams.items():
+        net = policy.memory.nets[g]
+        cell = torch.nn.GRUCell(H, H)
+        cell.load_state_dict({k.replace("_l0", ""): v for k, v in net.gru.state_dict().items()})
+        h0 = torch.zeros(5 * n, H) if reset else td[g, "comm_rhs"].reshape(-1, H)
+        x = torch.relu(net.encoder(ref[g, "comm_embedding"])).reshape(-1, H)
+        c = cell(x, h0).reshape(5, n, H)
+        torch.testing.assert_close(out["next", g, "comm_rhs"][..., 0, :], c)
+        torch.testing.assert_close(out[g, "logits"], policy.heads.heads[g](c)[..., : fc_spec.n_actions[g]])
+
+
+def test_comm_memory_needs_a_channel(fc_spec):
+    with pytest.raises(InputError, match="comm_memory needs a channel"):
+        make_policy(fc_spec, H, "none", comm_memory=True)
+
+
+def test_comm_memory_primer_and_state_keys(fc_spec):
+    policy = make_policy(fc_spec, H, "attention", comm_memory=True)
+    primer = policy.make_tensordict_primer()
+    keys = {(g, k) for g in fc_spec.groups for k in ("rhs", "comm_rhs")}
+    assert set(primer.primers.keys(True, True)) == keys == set(policy.state_keys)
+    assert {k for k in policy.in_keys if k != "is_init" and k[1] != "observation"} == keys
+    for g, n in fc_spec.teams.items():
+        assert primer.primers[g, "comm_rhs"].shape == (n, 1, H)
 
 
 def test_recurrent_mode_resets_at_is_init(fc_spec):

@@ -65,6 +65,8 @@ def test_a_group_of_one_is_the_solo_run_exactly(tmp_path):
     ("mixture", {"bc": "offline", "bc_pretrain_epochs": 1}),
     ("mixture", {"comm": "concat"}),
     ("mixture", {"comm": "none"}),
+    ("mixture", {"comm_memory": True}),
+    ("bc-dc", {"comm_memory": True}),
     ("mixture", {"discriminator": "decentralized", "bc": "none"}),
     ("mixture", {"discriminator": "centralized"}),
     ("mixture", {"max_grad_norm": None, "normalize_reward": False}),

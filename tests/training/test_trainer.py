@@ -49,8 +49,9 @@ def test_same_seed_same_metrics(tmp_path):
     assert _metrics(tmp_path / "a") != _metrics(tmp_path / "c")
 
 
-def test_resume_after_a_kill_matches_an_uninterrupted_run(tmp_path, monkeypatch):
-    cfg = make_config("fc-5x5", "mixture", seed=5, **(TINY | {"iterations": 4}))
+@pytest.mark.parametrize("flags", [{}, {"comm_memory": True}])
+def test_resume_after_a_kill_matches_an_uninterrupted_run(flags, tmp_path, monkeypatch):
+    cfg = make_config("fc-5x5", "mixture", seed=5, **(TINY | {"iterations": 4} | flags))
     Trainer(cfg, tmp_path / "full").run()
 
     killed = Trainer(cfg, tmp_path / "killed")
@@ -60,6 +61,18 @@ def test_resume_after_a_kill_matches_an_uninterrupted_run(tmp_path, monkeypatch)
     assert [r["iteration"] for r in read_metrics(tmp_path / "killed" / "metrics.csv")] == [0, 1, 2]
     Trainer(cfg, tmp_path / "killed").run(resume=True)
     assert _metrics(tmp_path / "killed") == _metrics(tmp_path / "full")
+
+
+def test_comm_memory_state_is_carried_by_the_collector(tmp_path):
+    """The channel's memory ``(g, "comm_rhs")`` reaches the collector (its primer) and each step reads the
+    state the previous step wrote: without the primer it would restart from zero at every step."""
+    tr = Trainer(make_config("fc-5x5", "mixture", seed=0, comm_memory=True, **TINY), tmp_path / "run")
+    data = tr.collector.rollout()  # [envs, T]
+    for g in tr.env_cfg.teams:
+        stored, written = data[g, "comm_rhs"], data["next", g, "comm_rhs"]
+        assert stored[:, 1:].abs().sum() > 0
+        cont = ~data["is_init"][:, 1:, 0]  # steps that continue the previous one
+        torch.testing.assert_close(stored[:, 1:][cont], written[:, :-1][cont])
 
 
 def test_resume_refuses_another_config_but_not_other_threads(tmp_path, monkeypatch):

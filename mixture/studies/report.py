@@ -69,8 +69,11 @@ def _float(v) -> float:
     return float("nan") if v is None else float(v)
 
 
-def collect(study: Study, out: Path) -> dict[tuple[str, str], list[RunResult]]:
-    """Every finished run of ``study`` under ``out``, by (preset, arm)."""
+def collect(study: Study, out: Path,
+            left_out: list[str] | None = None) -> dict[tuple[str, str], list[RunResult]]:
+    """Every finished run of ``study`` under ``out``, by (preset, arm). A directory holding a run of another
+    configuration (e.g. another recorded study's profile for the same preset and arm) is not this study's
+    run: without ``left_out`` it raises ``InputError``; with it, the reason is appended, the run skipped."""
     runs: dict[tuple[str, str], list[RunResult]] = defaultdict(list)
     for preset in study.presets:
         for arm in study.arms:
@@ -79,7 +82,13 @@ def collect(study: Study, out: Path) -> dict[tuple[str, str], list[RunResult]]:
                 cfg = trial_config(study, preset, arm, seed, d)
                 if not run_done(cfg, d):
                     continue
-                check_same_run(cfg, d)
+                try:
+                    check_same_run(cfg, d)
+                except InputError as e:
+                    if left_out is None:
+                        raise
+                    left_out.append(f"{preset}/{arm.name} seed {seed}: {e}")
+                    continue
                 summary = json.loads((d / "summary.json").read_text())
                 rows = [r for r in read_metrics(d / "metrics.csv") if r.get("episode_len_mean") is not None]
                 runs[(preset, arm.name)].append(RunResult(
@@ -248,7 +257,8 @@ def report(out: str | Path, dest: str | Path | None = None, studies: list[Study]
            plots: bool = True) -> dict:
     """Write ``report.md``, one PNG per figure, ``runs.csv`` (each finished run's final values) and
     ``curves.csv`` (each run's evaluations) to ``dest`` (default ``OUT/report``); returns
-    ``{"tables": {study: {(preset, arm): (iqm, lo, hi, n)}}, "claims": [...], "files": [...]}``."""
+    ``{"tables": {study: {(preset, arm): (iqm, lo, hi, n)}}, "claims": [...], "files": [...],
+    "left_out": {study: [reason, ...]}}`` (finished runs of another configuration, listed in the report)."""
     out = Path(out)
     dest = Path(dest) if dest is not None else out / "report"
     dest.mkdir(parents=True, exist_ok=True)
@@ -261,8 +271,12 @@ def report(out: str | Path, dest: str | Path | None = None, studies: list[Study]
     all_runs: list[RunResult] = []
     figures: dict[str, list[Study]] = defaultdict(list)
     runs_by_study = {}
+    result["left_out"] = {}
     for study in studies:
-        runs = collect(study, out)
+        left_out: list[str] = []
+        runs = collect(study, out, left_out)
+        if left_out:
+            result["left_out"][study.name] = left_out
         runs_by_study[study.name] = runs
         figures[study.figure or study.name].append(study)
         all_runs += [r for rs in runs.values() for r in rs]
@@ -295,6 +309,9 @@ def report(out: str | Path, dest: str | Path | None = None, studies: list[Study]
             lines.append(f"| {preset} | " + " | ".join(cells) + f" | {EXPERT_REFERENCE.get(preset, '–')} | "
                          f"{BC_DC_REFERENCE.get(preset, '–')} |")
         result["tables"][study.name] = table
+        if left_out:
+            lines += ["", f"Left out of {study.name} (not its configuration; `mixture study run` refuses "
+                      "these directories too):"] + [f"- {m}" for m in left_out]
         if study.claims:
             lines += ["", "| claim | preset | verdict | details |", "|---|---|---|---|"]
             for claim in study.claims:

@@ -109,14 +109,21 @@ def test_report_counts_only_finished_runs_and_says_what_is_missing(tmp_path):
     assert "20.00 [20.00, 20.00] (1/3 seeds)" in (tmp_path / "rep" / "report.md").read_text()
 
 
-def test_report_refuses_a_run_of_another_configuration(tmp_path):
+def test_report_leaves_out_a_run_of_another_configuration_and_says_why(tmp_path):
+    """Two recorded studies may want the same preset/arm directory at different profiles: the report
+    counts a run only for the study whose configuration it is, names the others, and still reports."""
     study = _study()
     d = fake_run(tmp_path, study, "fc-5x5", "ours", 0, [40, 30, 20, 10.0])
+    fake_run(tmp_path, study, "fc-5x5", "ours", 1, [40, 30, 20, 14.0])
     cfg = json.loads((d / "config.json").read_text())
     cfg["lr"] = 0.5
     (d / "config.json").write_text(json.dumps(cfg))
-    with pytest.raises(InputError, match=r"another configuration: lr 0.5 \(wanted 0.001\)"):
-        report(tmp_path, tmp_path / "rep", [study], plots=False)
+    res = report(tmp_path, tmp_path / "rep", [study], plots=False)
+    assert res["tables"]["synthetic"][("fc-5x5", "ours")] == pytest.approx((14.0, 14.0, 14.0, 1))
+    (why,) = res["left_out"]["synthetic"]
+    assert why.startswith("fc-5x5/ours seed 0: ") and "another configuration: lr 0.5 (wanted 0.001)" in why
+    text = (tmp_path / "rep" / "report.md").read_text()
+    assert "Left out of synthetic" in text and "lr 0.5 (wanted 0.001)" in text
     with pytest.raises(InputError, match="another configuration"):
         plan(study, tmp_path)
     with pytest.raises(InputError, match="holds no study"):

@@ -9,8 +9,8 @@ Keys written: ``(g, "embedding")`` (GRU output ``h_i``), ``(g, "comm_embedding")
 [``(g, "message_logits")``], ``(g, "action")`` [``(g, "message")``], ``(g, "action_log_prob")``,
 ``("next", g, "rhs")``.
 
-With ``comm_memory=True`` (not the paper's; docs/training.md#memory-of-the-channel---comm-memory) a second
-per-class ``Linear + ReLU -> GRU`` after the channel integrates what each agent received over time: its
+With ``comm_memory=True`` (not the paper's; docs/training.md, "Memory of the channel") a second per-class
+``Linear + ReLU -> GRU`` after the channel integrates what each agent received over time: its
 ``(g, "comm_embedding")`` becomes that GRU's output, with its own state ``(g, "comm_rhs")``. In the paper's
 policy the channel comes after the GRU, so an agent cannot remember what it was told: what a receiver
 needs from a past message must stay in the sender's own GRU and be sent again.

@@ -99,7 +99,7 @@ class TrainConfig:
     # the label with own_cell_fire_label=True, set automatically); mixture.objectives.own_fire
     own_fire_coef: float = 0.0
     # not the paper's: a per-class GRU after the channel, so an agent remembers what it was told
-    # (mixture.modules.policy, docs/training.md#memory-of-the-channel---comm-memory)
+    # (mixture.modules.policy, docs/training.md#memory-of-the-channel---comm-memory-not-the-papers)
     comm_memory: bool = False
     # data
     demos: str | None = None

@@ -95,7 +95,8 @@ class RecurrentEncoder(TensorDictModuleBase):
 
     ``in_key`` / ``out_key`` / ``state_key`` (with ``in_dims``, the per-group input width) rename the three
     entries, so the same module also serves as the receivers' memory of the channel
-    (:func:`comm_memory`): ``(g, "comm_embedding")`` in, the same key out, state ``(g, "comm_rhs")``.
+    (``make_policy(..., comm_memory=True)``): ``(g, "comm_embedding")`` in, the same key out, state
+    ``(g, "comm_rhs")``.
     """
 
     def __init__(

@@ -223,6 +223,9 @@ class Trainer:
         self.iteration = 0
         self.frames = 0  # per seed
         self.train_time = 0.0
+        # BC pretraining (iteration 0 -> 1) is checkpointed after each epoch: epochs done, last epoch stats
+        self.pretrain_epochs_done = 0
+        self.pretrain_stats: dict = {}
         self.bests = [math.inf] * S
         self.last_evals: list[dict] = [{} for _ in range(S)]
         self.timings = {"collect": 0.0, "discriminator": 0.0, "policy": 0.0, "evaluate": 0.0}
@@ -643,6 +646,8 @@ class Trainer:
             "optim": self.optim.state_dict() if solo else slice_optimizer_state(self.optim.state_dict(), k),
             "torch_rng": torch.get_rng_state() if solo else self.rngs[k].get_state(),
             "gen": self.gens[k].get_state(),
+            "bc_pretrain": {"epochs": self.pretrain_epochs_done,
+                            "stats": {name: float(v[k]) for name, v in self.pretrain_stats.items()}},
         }
         if self.normalizers[k] is not None:
             state["normalizer"] = self.normalizers[k].state_dict()
@@ -711,6 +716,10 @@ class Trainer:
         self.iteration, self.frames = first["iteration"], first["frames"]
         self.train_time, self.timings = first["train_time"], first["timings"]
         self.bests = [m["best"] for m in members]
+        pre = [m.get("bc_pretrain", {"epochs": 0, "stats": {}}) for m in members]  # older checkpoints: none
+        self.pretrain_epochs_done = pre[0]["epochs"]
+        self.pretrain_stats = {name: torch.tensor([p["stats"][name] for p in pre], dtype=torch.float64)
+                               for name in pre[0]["stats"]}
         self.last_evals = [m["last_eval"] for m in members]
         if self.S == 1:
             self.loss.load_state_dict(first["loss"])
@@ -785,8 +794,12 @@ class Trainer:
             self.timings["policy"] += time.perf_counter() - t0
             return self._rows(rows)
         if self.iteration == 0 and self.cfg.bc_pretrain_epochs:  # offline BC; with bc online too, if asked
-            for _ in range(self.cfg.bc_pretrain_epochs):
-                rows.update(self._bc_epoch())
+            while self.pretrain_epochs_done < self.cfg.bc_pretrain_epochs:
+                self.pretrain_stats = self._bc_epoch()
+                self._check_weights()
+                self.pretrain_epochs_done += 1
+                self.save_checkpoint()  # long pretraining (50 epochs in fig9) resumes from its last epoch
+            rows.update(self.pretrain_stats)
         data = self.collector.rollout()
         data = data.reshape(self.S, -1, *data.shape[1:])  # [S, E, T]
         t1 = time.perf_counter()

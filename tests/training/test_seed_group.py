@@ -111,6 +111,29 @@ def test_a_killed_group_resumes_exactly(tmp_path, monkeypatch):
                 tmp_path / "killed" / "seed_1").resume()
 
 
+def test_a_group_killed_during_bc_pretraining_resumes_exactly(tmp_path, monkeypatch):
+    """A group checkpoints each BC pretraining epoch: killed in epoch 2 of 2, it ends as the full run"""
+    cfg = make_config("fc-5x5", "mixture", seed=0, bc_pretrain_epochs=2, **SMALL)
+    Trainer(cfg, tmp_path / "full", seeds=[1, 2]).run()
+    killed = Trainer(cfg, tmp_path / "killed", seeds=[1, 2])
+    original, calls = killed._bc_epoch, []
+
+    def dies():
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return original()
+
+    monkeypatch.setattr(killed, "_bc_epoch", dies)
+    with pytest.raises(KeyboardInterrupt):
+        killed.run()
+    state = torch.load(tmp_path / "killed" / "checkpoints" / "group.pt", weights_only=False)
+    assert [m["bc_pretrain"]["epochs"] for m in state["members"]] == [1, 1]
+    Trainer(cfg, tmp_path / "killed", seeds=[1, 2]).run(resume=True)
+    for s in (1, 2):
+        assert _rows(tmp_path / "killed" / f"seed_{s}") == _rows(tmp_path / "full" / f"seed_{s}")
+
+
 def test_a_non_finite_gradient_in_one_seed_names_it_and_keeps_the_last_checkpoint(tmp_path):
     cfg = make_config("fc-5x5", "mixture", seed=0, **(SMALL | {"iterations": 3}))
     tr = Trainer(cfg, tmp_path / "run", seeds=[0, 5, 9])

@@ -63,6 +63,41 @@ def test_resume_after_a_kill_matches_an_uninterrupted_run(flags, tmp_path, monke
     assert _metrics(tmp_path / "killed") == _metrics(tmp_path / "full")
 
 
+def test_a_run_killed_during_bc_pretraining_resumes_from_its_last_epoch(tmp_path, monkeypatch):
+    """BC pretraining (before iteration 1) is checkpointed after every epoch: a run killed in epoch 3 of 3
+    redoes only that epoch and ends where an uninterrupted run does (metrics and weights)."""
+    cfg = make_config("fc-5x5", "mixture", seed=2, bc_pretrain_epochs=3, **TINY)
+    Trainer(cfg, tmp_path / "full").run()
+
+    killed = Trainer(cfg, tmp_path / "killed")
+    original, calls = killed._bc_epoch, []
+
+    def dies():
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return original()
+
+    monkeypatch.setattr(killed, "_bc_epoch", dies)
+    with pytest.raises(KeyboardInterrupt):
+        killed.run()
+    saved = torch.load(tmp_path / "killed" / "checkpoints" / "last.pt", weights_only=False)
+    assert (saved["iteration"], saved["bc_pretrain"]["epochs"]) == (0, 2)
+
+    resumed = Trainer(cfg, tmp_path / "killed")
+    epochs = []
+    original_resumed = resumed._bc_epoch
+    monkeypatch.setattr(resumed, "_bc_epoch", lambda: epochs.append(1) or original_resumed())
+    resumed.run(resume=True)
+    assert len(epochs) == 1  # only the epoch the kill interrupted
+    assert _metrics(tmp_path / "killed") == _metrics(tmp_path / "full")
+    assert "loss_bc" in _metrics(tmp_path / "killed")[1]  # the last pretraining epoch's loss, logged once
+    full = torch.load(tmp_path / "full" / "checkpoints" / "last.pt", weights_only=False)["loss"]
+    again = torch.load(tmp_path / "killed" / "checkpoints" / "last.pt", weights_only=False)["loss"]
+    for name, value in full.items():
+        torch.testing.assert_close(again[name], value, rtol=0, atol=0)
+
+
 def test_comm_memory_state_is_carried_by_the_collector(tmp_path):
     """The channel's memory ``(g, "comm_rhs")`` reaches the collector (its primer) and each step reads the
     state the previous step wrote: without the primer it would restart from zero at every step."""

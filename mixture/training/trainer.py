@@ -798,7 +798,11 @@ class Trainer:
                 self.pretrain_stats = self._bc_epoch()
                 self._check_weights()
                 self.pretrain_epochs_done += 1
+                elapsed = time.perf_counter() - t0  # counted before the save, so a resumed run keeps it
+                self.train_time += elapsed
+                self.timings["policy"] += elapsed
                 self.save_checkpoint()  # long pretraining (50 epochs in fig9) resumes from its last epoch
+                t0 = time.perf_counter()
             rows.update(self.pretrain_stats)
         data = self.collector.rollout()
         data = data.reshape(self.S, -1, *data.shape[1:])  # [S, E, T]

@@ -8,7 +8,7 @@ import json
 import pytest
 import torch
 from torchrl.objectives.value.functional import generalized_advantage_estimate
-from trainopts import TINY, kill_after
+from trainopts import TINY, kill_after, kill_in_bc_epoch
 
 from mixture.algorithms import list_algorithms
 from mixture.cli import main
@@ -116,15 +116,7 @@ def test_a_group_killed_during_bc_pretraining_resumes_exactly(tmp_path, monkeypa
     cfg = make_config("fc-5x5", "mixture", seed=0, bc_pretrain_epochs=2, **SMALL)
     Trainer(cfg, tmp_path / "full", seeds=[1, 2]).run()
     killed = Trainer(cfg, tmp_path / "killed", seeds=[1, 2])
-    original, calls = killed._bc_epoch, []
-
-    def dies():
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return original()
-
-    monkeypatch.setattr(killed, "_bc_epoch", dies)
+    kill_in_bc_epoch(killed, monkeypatch, 2)
     with pytest.raises(KeyboardInterrupt):
         killed.run()
     state = torch.load(tmp_path / "killed" / "checkpoints" / "group.pt", weights_only=False)

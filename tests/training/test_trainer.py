@@ -5,7 +5,7 @@ import json
 
 import pytest
 import torch
-from trainopts import TINY, kill_after
+from trainopts import TINY, kill_after, kill_in_bc_epoch
 
 from mixture.algorithms import list_algorithms
 from mixture.cli import main
@@ -70,15 +70,7 @@ def test_a_run_killed_during_bc_pretraining_resumes_from_its_last_epoch(tmp_path
     Trainer(cfg, tmp_path / "full").run()
 
     killed = Trainer(cfg, tmp_path / "killed")
-    original, calls = killed._bc_epoch, []
-
-    def dies():
-        calls.append(1)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        return original()
-
-    monkeypatch.setattr(killed, "_bc_epoch", dies)
+    kill_in_bc_epoch(killed, monkeypatch, 3)
     with pytest.raises(KeyboardInterrupt):
         killed.run()
     saved = torch.load(tmp_path / "killed" / "checkpoints" / "last.pt", weights_only=False)

@@ -30,3 +30,17 @@ def kill_after(trainer, monkeypatch, iteration: int) -> None:
         return original()
 
     monkeypatch.setattr(trainer, "train_iteration", dies)
+
+
+def kill_in_bc_epoch(trainer, monkeypatch, epoch: int) -> None:
+    """Make ``trainer.run()`` raise KeyboardInterrupt in BC pretraining epoch ``epoch`` (1-based), after the
+    checkpoint of the epoch before."""
+    original, calls = trainer._bc_epoch, []
+
+    def dies():
+        calls.append(1)
+        if len(calls) == epoch:
+            raise KeyboardInterrupt
+        return original()
+
+    monkeypatch.setattr(trainer, "_bc_epoch", dies)

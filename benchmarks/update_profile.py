@@ -36,6 +36,9 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=1, help="group size S")
     p.add_argument("--steps", type=int, default=64, help="minibatch steps timed / profiled")
     p.add_argument("--rows", type=int, default=25, help="rows of the op table")
+    p.add_argument("--segments-per-minibatch", type=int, default=None,
+                   help="minibatch size (default: the paper profile's, 8 on 5x5); e.g. 64 for one seed gives "
+                        "the work of an 8-seed group's step in one set of weights (the no-vmap floor)")
     args = p.parse_args()
 
     from mixture.cli import build_parser
@@ -44,6 +47,8 @@ def main() -> None:
 
     argv = ["train", "--env", args.env, "--algo", args.algo, "--iterations", "5", "--eval-every", "1000000",
             "--eval-episodes", "8", "--threads", "1", "--ppo-epochs", "1"]
+    if args.segments_per_minibatch:
+        argv += ["--segments-per-minibatch", str(args.segments_per_minibatch)]
     cfg, _ = config_from_args(build_parser().parse_args(argv))
     cfg = dataclasses.replace(cfg, checkpoint_every=10**6)
     torch.set_num_threads(1)
@@ -87,15 +92,16 @@ def main() -> None:
         except _Stop:
             pass
     events = res["prof"].key_averages()
-    print(f"# {args.algo} on {args.env}, S = {args.seeds}: {res['plain_s'] * 1e3:.1f} ms per minibatch step "
-          f"(unprofiled, {args.steps} steps)")
+    mb = cfg.segments_per_minibatch
+    print(f"# {args.algo} on {args.env}, S = {args.seeds}, {mb} segments a minibatch: "
+          f"{res['plain_s'] * 1e3:.1f} ms per minibatch step (unprofiled, {args.steps} steps)")
     print(events.table(sort_by="self_cpu_time_total", row_limit=args.rows, max_name_column_width=50))
     matmul = sum(e.self_cpu_time_total for e in events if e.key in ("aten::mm", "aten::addmm", "aten::bmm",
                                                                       "aten::baddbmm"))
     total = sum(e.self_cpu_time_total for e in events)
     print("# reproduce: python benchmarks/update_profile.py " + " ".join(sys.argv[1:]))
     print(json.dumps({"benchmark": "update_profile", "env": args.env, "algo": args.algo, "seeds": args.seeds,
-                      "steps": args.steps, "ms_per_step": res["plain_s"] * 1e3,
+                      "segments_per_minibatch": mb, "steps": args.steps, "ms_per_step": res["plain_s"] * 1e3,
                       "profiled_matmul_ms_per_step": matmul / 1e3 / args.steps,
                       "profiled_total_ms_per_step": total / 1e3 / args.steps}))
 

@@ -8,6 +8,7 @@ targets in docs/performance.md: the update is nearly all of a paper-profile iter
 
     python benchmarks/update_profile.py --seeds 1 --steps 64
     python benchmarks/update_profile.py --seeds 8 --steps 64
+    python benchmarks/update_profile.py --seeds 1 --steps 8 --segments-per-minibatch 64   # one set of weights
 
 Prints the ms per step, the op table and a last JSON line. Nothing else should run on the machine.
 """

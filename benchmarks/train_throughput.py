@@ -1,7 +1,8 @@
 """End-to-end training throughput of `mixture` on a preset, with the time breakdown.
 
     python benchmarks/train_throughput.py [--env fc-5x5] [--iterations 5] [--fast] [--threads T]
-                                          [--ppo-epochs E] [--num-envs N] [--seeds 1 2 4 8 --repeats 3]
+                                          [--ppo-epochs E] [--num-envs N]
+                                          [--seeds 1 2 4 8 --repeats 3 [--floor]]
 
 Runs the real trainer (paper hyper-parameters, or the ``--fast`` profile of ``mixture train --fast``) for a
 few iterations after one warm-up iteration and reports env-steps/s over the training iterations (collect +
@@ -10,7 +11,9 @@ rewards + discriminator + PPO/BC/MIM; evaluation excluded) and where the time go
 ``--seeds S1 S2 ...`` measures groups of S seeds trained together (``mixture train --seeds``): each group
 size runs in its own process (so its peak RSS is its own), interleaved with an S = 1 baseline in the same
 sitting, ``--repeats`` times; the table gives the median aggregate env-steps/s (all seeds' frames over the
-wall time), its ratio to the median S = 1 figure, and the peak RSS.
+wall time), its ratio to the median S = 1 figure, and the peak RSS. With ``--floor`` each group is also
+compared with its floor: one seed with S times the envs, frames, segments per minibatch and discriminator
+batch (the group's arithmetic under one set of weights, the best any grouping of S seeds can do).
 """
 
 from __future__ import annotations
@@ -38,7 +41,10 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
                    help="group sizes to compare with S = 1 (each in its own process, interleaved)")
     p.add_argument("--repeats", type=int, default=3, help="with --seeds: measurements per group size")
+    p.add_argument("--floor", action="store_true",
+                   help="with --seeds: also measure each group's floor, one seed with S times the batch")
     p.add_argument("--group-size", type=int, default=1, help=argparse.SUPPRESS)  # one measurement
+    p.add_argument("--batch-scale", type=int, default=1, help=argparse.SUPPRESS)  # one floor measurement
     args = p.parse_args()
     if args.seeds:
         return compare_groups(args)
@@ -64,6 +70,14 @@ def main() -> None:
         argv.append("--fast")
     cfg, _ = config_from_args(build_parser().parse_args(argv))
     cfg = dataclasses.replace(cfg, checkpoint_every=10**6)
+    if args.batch_scale > 1:
+        # The floor of a group of K seeds: the same arithmetic per gradient step under one set of weights --
+        # K times the envs, frames, segments per minibatch and discriminator batch, so the same number of
+        # collector steps, discriminator steps and PPO/BC steps as the group, each K times as large.
+        k = args.batch_scale
+        cfg = dataclasses.replace(cfg, num_envs=k * cfg.num_envs, frames_per_batch=k * cfg.frames_per_batch,
+                                  segments_per_minibatch=k * cfg.segments_per_minibatch,
+                                  discriminator_batch=k * cfg.discriminator_batch)
     torch.set_num_threads(cfg.threads)
     with tempfile.TemporaryDirectory() as tmp:
         tr = Trainer(cfg, tmp, seeds=list(range(args.group_size)) if args.group_size > 1 else None)
@@ -80,7 +94,7 @@ def main() -> None:
     print(f"# {args.algo} on {args.env}: {frames} frames in {wall:.2f} s, threads={cfg.threads}, "
           f"width={cfg.width}, envs={cfg.num_envs}, frames/iter={cfg.frames_per_batch}, "
           f"segments/minibatch={cfg.segments_per_minibatch}, PPO epochs={cfg.ppo_epochs}, "
-          f"seeds={args.group_size}"
+          f"seeds={args.group_size}, batch scale={args.batch_scale}"
           f"{' (fast profile)' if args.fast else ''}")
     print(f"{'env-steps/s':>12} {'collect s':>10} {'discr. s':>9} {'PPO+BC+MIM s':>13} {'peak RSS MiB':>13}")
     print(f"{frames / wall:>12,.0f} {t['collect']:>10.2f} {t['discriminator']:>9.2f} {t['policy']:>13.2f} "
@@ -89,7 +103,8 @@ def main() -> None:
     print(json.dumps({"benchmark": "train_throughput", "env": args.env, "algo": args.algo, "fast": args.fast,
                       "threads": cfg.threads, "frames": frames, "seconds": wall,
                       "env_steps_per_s": frames / wall, "breakdown_s": t, "peak_rss_mib": rss,
-                      "width": cfg.width, "ppo_epochs": cfg.ppo_epochs, "seeds": args.group_size}))
+                      "width": cfg.width, "ppo_epochs": cfg.ppo_epochs, "seeds": args.group_size,
+                      "batch_scale": args.batch_scale}))
 
 
 def compare_groups(args) -> None:
@@ -106,26 +121,34 @@ def compare_groups(args) -> None:
     if "--repeats" in base:
         k = base.index("--repeats")
         base = base[:k] + base[k + 2:]
+    if "--floor" in base:
+        base.remove("--floor")
     sizes = sorted(set(args.seeds) - {1})
-    runs: dict[int, list[dict]] = {1: [], **{s: [] for s in sizes}}
+    # keys: "S" for a group of S seeds, "floor S" for one seed with S times the batch (``--floor``)
+    kinds = [("1", ["--group-size", "1"])]
+    for size in sizes:
+        kinds.append((str(size), ["--group-size", str(size)]))
+        if args.floor:
+            kinds.append((f"floor {size}", ["--batch-scale", str(size)]))
+    runs: dict[str, list[dict]] = {name: [] for name, _ in kinds}
     for r in range(args.repeats):
-        for size in sizes:
-            for s in (1, size):
-                out = subprocess.run([sys.executable, __file__, *base, "--group-size", str(s)],
-                                     capture_output=True, text=True, check=True).stdout
-                runs[s].append(json.loads(out.strip().splitlines()[-1]))
-                rate = runs[s][-1]["env_steps_per_s"]
-                print(f"# repeat {r + 1} S={s}: {rate:,.0f} env-steps/s", flush=True)
+        for name, extra in kinds:  # interleaved: S = 1, then each group (and its floor), every repeat
+            out = subprocess.run([sys.executable, __file__, *base, *extra],
+                                 capture_output=True, text=True, check=True).stdout
+            runs[name].append(json.loads(out.strip().splitlines()[-1]))
+            rate = runs[name][-1]["env_steps_per_s"]
+            print(f"# repeat {r + 1} S={name}: {rate:,.0f} env-steps/s", flush=True)
     med = {s: statistics.median(x["env_steps_per_s"] for x in v) for s, v in runs.items()}
     rss = {s: max(x["peak_rss_mib"] for x in v) for s, v in runs.items()}
-    print(f"# {args.env} {'--fast' if args.fast else 'paper profile'}, medians of {args.repeats}")
-    print(f"{'S':>3} {'aggregate env-steps/s':>22} {'x S=1':>6} {'peak RSS MiB':>13}")
-    for s in sorted(runs):
-        print(f"{s:>3} {med[s]:>22,.0f} {med[s] / med[1]:>6.2f} {rss[s]:>13.0f}")
+    print(f"# {args.env} {'--fast' if args.fast else 'paper profile'}, medians of {args.repeats}"
+          + ("; 'floor S': one seed with S times the envs, frames and minibatches" if args.floor else ""))
+    print(f"{'S':>8} {'aggregate env-steps/s':>22} {'x S=1':>6} {'peak RSS MiB':>13}")
+    for s in runs:
+        print(f"{s:>8} {med[s]:>22,.0f} {med[s] / med['1']:>6.2f} {rss[s]:>13.0f}")
     print("# reproduce: python benchmarks/train_throughput.py " + " ".join(sys.argv[1:]))
     print(json.dumps({"benchmark": "train_throughput_seeds", "env": args.env, "fast": args.fast,
                       "repeats": args.repeats, "median_env_steps_per_s": med, "peak_rss_mib": rss,
-                      "speedup": {s: med[s] / med[1] for s in med}}))
+                      "speedup": {s: med[s] / med["1"] for s in med}}))
 
 
 if __name__ == "__main__":

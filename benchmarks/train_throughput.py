@@ -125,14 +125,15 @@ def compare_groups(args) -> None:
         base.remove("--floor")
     sizes = sorted(set(args.seeds) - {1})
     # keys: "S" for a group of S seeds, "floor S" for one seed with S times the batch (``--floor``)
-    kinds = [("1", ["--group-size", "1"])]
+    kinds = []  # interleaved: S = 1 before each group (and its floor), every repeat
     for size in sizes:
+        kinds.append(("1", ["--group-size", "1"]))
         kinds.append((str(size), ["--group-size", str(size)]))
         if args.floor:
             kinds.append((f"floor {size}", ["--batch-scale", str(size)]))
     runs: dict[str, list[dict]] = {name: [] for name, _ in kinds}
     for r in range(args.repeats):
-        for name, extra in kinds:  # interleaved: S = 1, then each group (and its floor), every repeat
+        for name, extra in kinds:
             out = subprocess.run([sys.executable, __file__, *base, *extra],
                                  capture_output=True, text=True, check=True).stdout
             runs[name].append(json.loads(out.strip().splitlines()[-1]))

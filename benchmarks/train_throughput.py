@@ -2,7 +2,7 @@
 
     python benchmarks/train_throughput.py [--env fc-5x5] [--iterations 5] [--fast] [--threads T]
                                           [--ppo-epochs E] [--num-envs N]
-                                          [--seeds 1 2 4 8 --repeats 3 [--floor]]
+                                          [--seeds 1 2 4 8 --repeats 3 [--floor] [--group-threads T]]
 
 Runs the real trainer (paper hyper-parameters, or the ``--fast`` profile of ``mixture train --fast``) for a
 few iterations after one warm-up iteration and reports env-steps/s over the training iterations (collect +
@@ -13,7 +13,10 @@ size runs in its own process (so its peak RSS is its own), interleaved with an S
 sitting, ``--repeats`` times; the table gives the median aggregate env-steps/s (all seeds' frames over the
 wall time), its ratio to the median S = 1 figure, and the peak RSS. With ``--floor`` each group is also
 compared with its floor: one seed with S times the envs, frames, segments per minibatch and discriminator
-batch (the group's arithmetic under one set of weights, the best any grouping of S seeds can do).
+batch (the group's arithmetic under one set of weights, the best any grouping of S seeds can do). With
+``--group-threads T`` the groups (and floors) run with T torch threads while the S = 1 baseline keeps
+``--threads``; one S = 1 run at T threads is then added before each group ("1 @T"), so the table shows
+whether T threads would help a solo run as well (the ratios are always to the S = 1 run at ``--threads``).
 """
 
 from __future__ import annotations
@@ -43,6 +46,9 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3, help="with --seeds: measurements per group size")
     p.add_argument("--floor", action="store_true",
                    help="with --seeds: also measure each group's floor, one seed with S times the batch")
+    p.add_argument("--group-threads", type=int, default=None, metavar="T",
+                   help="with --seeds: torch threads for the groups and floors (the S = 1 baseline keeps "
+                        "--threads) and one extra S = 1 run at T threads before each group")
     p.add_argument("--group-size", type=int, default=1, help=argparse.SUPPRESS)  # one measurement
     p.add_argument("--batch-scale", type=int, default=1, help=argparse.SUPPRESS)  # one floor measurement
     args = p.parse_args()
@@ -123,14 +129,26 @@ def compare_groups(args) -> None:
         base = base[:k] + base[k + 2:]
     if "--floor" in base:
         base.remove("--floor")
+    if "--group-threads" in base:
+        k = base.index("--group-threads")
+        base = base[:k] + base[k + 2:]
+    if args.group_threads is not None and "--threads" in base:
+        k = base.index("--threads")
+        solo_threads = base[k:k + 2]
+        base = base[:k] + base[k + 2:]
+    else:
+        solo_threads = []
+    gt = ["--threads", str(args.group_threads)] if args.group_threads is not None else solo_threads
     sizes = sorted(set(args.seeds) - {1})
     # keys: "S" for a group of S seeds, "floor S" for one seed with S times the batch (``--floor``)
     kinds = []  # interleaved: S = 1 before each group (and its floor), every repeat
     for size in sizes:
-        kinds.append(("1", ["--group-size", "1"]))
-        kinds.append((str(size), ["--group-size", str(size)]))
+        kinds.append(("1", ["--group-size", "1", *solo_threads]))
+        if args.group_threads is not None:
+            kinds.append((f"1 @{args.group_threads}", ["--group-size", "1", *gt]))
+        kinds.append((str(size), ["--group-size", str(size), *gt]))
         if args.floor:
-            kinds.append((f"floor {size}", ["--batch-scale", str(size)]))
+            kinds.append((f"floor {size}", ["--batch-scale", str(size), *gt]))
     runs: dict[str, list[dict]] = {name: [] for name, _ in kinds}
     for r in range(args.repeats):
         for name, extra in kinds:
@@ -142,13 +160,16 @@ def compare_groups(args) -> None:
     med = {s: statistics.median(x["env_steps_per_s"] for x in v) for s, v in runs.items()}
     rss = {s: max(x["peak_rss_mib"] for x in v) for s, v in runs.items()}
     print(f"# {args.env} {'--fast' if args.fast else 'paper profile'}, medians of {args.repeats}"
-          + ("; 'floor S': one seed with S times the envs, frames and minibatches" if args.floor else ""))
+          + ("; 'floor S': one seed with S times the envs, frames and minibatches" if args.floor else "")
+          + (f"; groups at {args.group_threads} threads ('1 @T': one seed at T threads)"
+             if args.group_threads is not None else ""))
     print(f"{'S':>8} {'aggregate env-steps/s':>22} {'x S=1':>6} {'peak RSS MiB':>13}")
     for s in runs:
         print(f"{s:>8} {med[s]:>22,.0f} {med[s] / med['1']:>6.2f} {rss[s]:>13.0f}")
     print("# reproduce: python benchmarks/train_throughput.py " + " ".join(sys.argv[1:]))
     print(json.dumps({"benchmark": "train_throughput_seeds", "env": args.env, "fast": args.fast,
-                      "repeats": args.repeats, "median_env_steps_per_s": med, "peak_rss_mib": rss,
+                      "repeats": args.repeats, "group_threads": args.group_threads,
+                      "median_env_steps_per_s": med, "peak_rss_mib": rss,
                       "speedup": {s: med[s] / med["1"] for s in med}}))
 
 

@@ -113,31 +113,33 @@ def main() -> None:
                       "batch_scale": args.batch_scale}))
 
 
+def _without(argv: list[str], flag: str, nargs: int | None) -> tuple[list[str], list[str]]:
+    """``argv`` without ``flag`` and its ``nargs`` values (``None``: every value up to the next ``--``
+    option), and the removed part (``[]`` if ``flag`` is absent)."""
+    if flag not in argv:
+        return list(argv), []
+    i = argv.index(flag)
+    j = i + 1
+    if nargs is None:
+        while j < len(argv) and not argv[j].startswith("--"):
+            j += 1
+    else:
+        j += nargs
+    return argv[:i] + argv[j:], argv[i:j]
+
+
 def compare_groups(args) -> None:
     """Each group size in ``args.seeds`` against S = 1, interleaved, ``args.repeats`` times (subprocesses)."""
     import statistics
     import subprocess
 
-    base = [a for a in sys.argv[1:]]
-    i = base.index("--seeds")
-    j = i + 1
-    while j < len(base) and not base[j].startswith("--"):
-        j += 1
-    base = base[:i] + base[j:]
-    if "--repeats" in base:
-        k = base.index("--repeats")
-        base = base[:k] + base[k + 2:]
-    if "--floor" in base:
-        base.remove("--floor")
-    if "--group-threads" in base:
-        k = base.index("--group-threads")
-        base = base[:k] + base[k + 2:]
-    if args.group_threads is not None and "--threads" in base:
-        k = base.index("--threads")
-        solo_threads = base[k:k + 2]
-        base = base[:k] + base[k + 2:]
-    else:
-        solo_threads = []
+    base, _ = _without(sys.argv[1:], "--seeds", None)
+    base, _ = _without(base, "--repeats", 1)
+    base, _ = _without(base, "--floor", 0)
+    base, _ = _without(base, "--group-threads", 1)
+    solo_threads: list[str] = []
+    if args.group_threads is not None:
+        base, solo_threads = _without(base, "--threads", 1)
     gt = ["--threads", str(args.group_threads)] if args.group_threads is not None else solo_threads
     sizes = sorted(set(args.seeds) - {1})
     # keys: "S" for a group of S seeds, "floor S" for one seed with S times the batch (``--floor``)

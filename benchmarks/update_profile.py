@@ -9,6 +9,7 @@ targets in docs/performance.md: the update is nearly all of a paper-profile iter
     python benchmarks/update_profile.py --seeds 1 --steps 64
     python benchmarks/update_profile.py --seeds 8 --steps 64
     python benchmarks/update_profile.py --seeds 1 --steps 8 --segments-per-minibatch 64   # one set of weights
+    python benchmarks/update_profile.py --seeds 4 --steps 32 --shapes   # + matrix products by input shape
 
 Prints the ms per step, the op table and a last JSON line. Nothing else should run on the machine.
 """
@@ -37,6 +38,8 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=1, help="group size S")
     p.add_argument("--steps", type=int, default=64, help="minibatch steps timed / profiled")
     p.add_argument("--rows", type=int, default=25, help="rows of the op table")
+    p.add_argument("--shapes", action="store_true",
+                   help="also print the matrix products grouped by input shape (which GEMMs the time is in)")
     p.add_argument("--segments-per-minibatch", type=int, default=None,
                    help="minibatch size (default: the paper profile's, 8 on 5x5); e.g. 64 for one seed gives "
                         "the work of an 8-seed group's step in one set of weights (the no-vmap floor)")
@@ -78,7 +81,7 @@ def main() -> None:
                 pass
             res["plain_s"] = (time.perf_counter() - t0) / count["n"]
         else:
-            with profile(activities=[ProfilerActivity.CPU]) as prof:
+            with profile(activities=[ProfilerActivity.CPU], record_shapes=args.shapes) as prof:
                 try:
                     update(data)
                 except _Stop:
@@ -97,6 +100,14 @@ def main() -> None:
     print(f"# {args.algo} on {args.env}, S = {args.seeds}, {mb} segments a minibatch: "
           f"{res['plain_s'] * 1e3:.1f} ms per minibatch step (unprofiled, {args.steps} steps)")
     print(events.table(sort_by="self_cpu_time_total", row_limit=args.rows, max_name_column_width=50))
+    if args.shapes:
+        rows = [e for e in res["prof"].key_averages(group_by_input_shape=True)
+                if e.key in ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")]
+        rows.sort(key=lambda e: -e.self_cpu_time_total)
+        print("# matrix products by input shape: self ms per step, calls per step, shapes")
+        for e in rows[: args.rows]:
+            ms, calls = e.self_cpu_time_total / 1e3 / args.steps, e.count / args.steps
+            print(f"{ms:8.2f} ms {calls:6.1f}  {e.key:14s} {e.input_shapes}")
     matmul = sum(e.self_cpu_time_total for e in events if e.key in ("aten::mm", "aten::addmm", "aten::bmm",
                                                                       "aten::baddbmm"))
     total = sum(e.self_cpu_time_total for e in events)

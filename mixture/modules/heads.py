@@ -50,7 +50,7 @@ class GroupHeads(TensorDictModuleBase):
             x = td.get((g, "comm_embedding"))  # often a view into the joint attention output
             # Flattened to one 2-D matmul: inside a seed group's vmap, ``Linear`` on a non-contiguous
             # [*B, n_g, F] input expands its weight per row (512 products of [1, 64] @ [64, 6] where one
-            # [128, 64] @ [64, 6] does; docs/performance.md#seeds-in-parallel). A solo run is unchanged.
+            # [128, 64] @ [64, 6] does; docs/performance.md, seeds in parallel). A solo run is unchanged.
             out = self.heads[g](x.reshape(-1, x.shape[-1])).unflatten(0, x.shape[:-1])
             if self.spec.comm_size:
                 a = self.spec.n_actions[g]

@@ -31,6 +31,7 @@ from torchrl.modules import recurrent_mode
 from mixture.errors import InputError
 from mixture.modules.fused_gru import gru_sequence
 from mixture.modules.noise import in_vmap
+from mixture.modules.rows import linear_rows
 from mixture.modules.spec import AgentGroups, check_tensor, ensure_group
 
 FUSED_MAX_ROWS = 512  # sequences (segments x agents) up to which the fused GRU is used
@@ -62,7 +63,7 @@ class _GroupRecurrentEncoder(nn.Module):
         if obs.shape[0] > FUSED_MAX_ROWS and not in_vmap():  # (nn.GRU has no batching rule)
             return self.sequence_reference(obs, h0, keep)
         g = self.gru
-        x = torch.relu(self.encoder(obs))
+        x = torch.relu(linear_rows(self.encoder, obs))  # obs may be a view (the channel's memory reads one)
         return gru_sequence(x, h0, keep, g.weight_ih_l0, g.weight_hh_l0, g.bias_ih_l0, g.bias_hh_l0)
 
     def sequence_reference(
@@ -160,7 +161,7 @@ class RecurrentEncoder(TensorDictModuleBase):
                 h = obs.new_zeros(*obs.shape[:-1], H) if rhs is None else rhs[..., 0, :]
                 if is_init is not None:
                     h = h * (~is_init).unsqueeze(-1).to(h.dtype)
-                x = torch.relu(net.encoder(obs))
+                x = torch.relu(linear_rows(net.encoder, obs))
                 y = net.step(x.reshape(-1, H), h.reshape(-1, H)).reshape(*obs.shape[:-1], H)
             td.set((g, self.out_key), y)
             ensure_group(td, ("next",), g, n)  # agent dim: docs/torchrl_notes.md#nested-groups-under-next

@@ -19,6 +19,7 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from mixture.modules.noise import uniform_like
+from mixture.modules.rows import linear_rows
 from mixture.modules.spec import AgentGroups, check_index
 
 
@@ -47,11 +48,8 @@ class GroupHeads(TensorDictModuleBase):
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         for g in self.spec.groups:
-            x = td.get((g, "comm_embedding"))  # often a view into the joint attention output
-            # Flattened to one 2-D matmul: inside a seed group's vmap, ``Linear`` on a non-contiguous
-            # [*B, n_g, F] input expands its weight per row (512 products of [1, 64] @ [64, 6] where one
-            # [128, 64] @ [64, 6] does; docs/performance.md, seeds in parallel). A solo run is unchanged.
-            out = self.heads[g](x.reshape(-1, x.shape[-1])).unflatten(0, x.shape[:-1])
+            # the class's slice of the joint attention output: one matrix product for the group's vmap too
+            out = linear_rows(self.heads[g], td.get((g, "comm_embedding")))
             if self.spec.comm_size:
                 a = self.spec.n_actions[g]
                 td.set((g, "logits"), out[..., :a])

@@ -33,6 +33,7 @@ from torchrl.objectives import LossModule
 
 from mixture.errors import InputError
 from mixture.modules.policy import MixturePolicy
+from mixture.modules.rows import linear_rows
 from mixture.objectives._utils import agent_mean, read_mask, require
 
 #: The group whose agents predict their own cell, and the label's key within the group.
@@ -74,7 +75,7 @@ class OwnCellFireLoss(LossModule):
         g = self.group
         label = require(td, (g, self.tensor_keys.label), type(self).__name__)
         feats = evaluated.get((g, "comm_embedding"))  # [B, T, n, F]
-        logit = self.head(feats)  # [B, T, n, 1]
+        logit = linear_rows(self.head, feats)  # [B, T, n, 1] (feats is a view: mixture.modules.rows)
         if label.shape != logit.shape:
             raise InputError(f"{type(self).__name__}: label {(g, self.tensor_keys.label)!r} has shape "
                              f"{tuple(label.shape)}, expected {tuple(logit.shape)}")

@@ -1,4 +1,4 @@
-"""GroupHeads on the views the attention step hands it: one 2-D matmul per class, same values."""
+"""``Linear`` on views (mixture.modules.rows) and GroupHeads, which reads them: one 2-D matmul each."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from tensordict import TensorDict
 from torch.profiler import profile
 
 from mixture.modules.heads import GroupHeads
+from mixture.modules.rows import linear_rows
 from mixture.modules.spec import AgentGroups
 from mixture.training.ensemble import SeedEnsemble
 
@@ -19,6 +20,30 @@ def _views(batch: tuple[int, ...], features: int = 16) -> TensorDict:
     joint = torch.randn(*batch, 3, features)
     return TensorDict({"perception": {"comm_embedding": joint[..., :2, :]},
                        "action": {"comm_embedding": joint[..., 2:, :]}}, batch_size=batch)
+
+
+def _products(prof) -> list[tuple[str, int | None]]:
+    """(op, leading size of its first input) of every matrix product the profiler saw."""
+    return [(e.key, e.input_shapes[0][0] if e.input_shapes and e.input_shapes[0] else None)
+            for e in prof.key_averages(group_by_input_shape=True)
+            if e.key in ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")]
+
+
+def test_linear_rows_in_a_seed_group_is_one_product_of_s_matrices() -> None:
+    """``linear_rows`` on a non-contiguous ``[8, 16, 2, 16]`` view per seed, inside a group's vmap: forward
+    and backward are ``bmm`` over the S seeds only, and the values are each seed's own ``Linear``."""
+    S = 3
+    layers = [torch.nn.Linear(16, 5) for _ in range(S)]
+    group = SeedEnsemble([torch.nn.ModuleDict({"lin": layer}) for layer in layers])
+    x = torch.randn(S, 8, 16, 3, 16)[..., 1:, :]  # each seed's [8, 16, 2, 16] is a view
+    with profile(record_shapes=True) as prof:
+        out = group.vmap(lambda m, t: linear_rows(m["lin"], t), x)
+        out.sum().backward()
+    products = _products(prof)
+    assert products and all(n == S for key, n in products if key in ("aten::bmm", "aten::baddbmm")), products
+    for k, layer in enumerate(layers):
+        want = torch.einsum("btnf,of->btno", x[k], layer.weight.detach()) + layer.bias.detach()
+        torch.testing.assert_close(out[k].detach(), want, rtol=1e-5, atol=1e-6)
 
 
 def test_heads_on_views_match_the_per_row_linear() -> None:
@@ -43,7 +68,5 @@ def test_heads_in_a_seed_group_call_one_matrix_product_per_class() -> None:
     with profile(record_shapes=True) as prof:
         out = group.vmap(lambda m, t: m(t), td)
         sum(out[g, "logits"].sum() for g in SPEC.groups).backward()
-    products = [(e.key, e.input_shapes[0][0] if e.input_shapes and e.input_shapes[0] else None)
-                for e in prof.key_averages(group_by_input_shape=True)
-                if e.key in ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")]
+    products = _products(prof)
     assert products and all(n == S for key, n in products if key in ("aten::bmm", "aten::baddbmm")), products

@@ -10,10 +10,7 @@ def _demo_cache(tmp_path_factory):
     mp.undo()
 
 
-# Tests that take a minute or more on 2 cores run first, so that the two pytest-xdist workers of
+# Tests marked ``heavy`` (a minute or more on 2 cores) run first, so that the two pytest-xdist workers of
 # scripts/test.sh do not wait at the end on one of them (the rest keep their collection order).
-HEAVY = ("tests/studies/test_run_on_ray.py::test_a_killed_study_resumes_without_recomputing_finished_runs",)
-
-
 def pytest_collection_modifyitems(config, items):
-    items.sort(key=lambda item: item.nodeid not in HEAVY)
+    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)

@@ -54,6 +54,7 @@ def _rows(path: Path) -> int:
     return max(0, len(path.read_text().splitlines()) - 1) if path.exists() else 0
 
 
+@pytest.mark.heavy
 def test_a_killed_study_resumes_without_recomputing_finished_runs(tmp_path):
     study = tmp_path / "tiny.toml"
     study.write_text(STUDY)

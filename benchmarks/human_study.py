@@ -20,7 +20,10 @@ its last checkpoint, so rerunning the same command continues the study):
    (level, condition, method) the IQM across seeds with a percentile-bootstrap 95 % CI
    (mixture.training.stats).
 
-Results: ``OUT/results.json`` and ``OUT/results.md`` (a table). Reproduce / continue::
+Results: ``OUT/results.json`` and ``OUT/results.md`` (a table), written atomically after every method. An
+invocation replaces only its own rows: rows of levels, conditions or methods it did not run are kept from
+the file, so ``--levels easy`` and ``--levels moderate`` may run one after the other (or side by side) into
+one ``OUT`` and the table holds both. Reproduce / continue::
 
     python benchmarks/human_study.py --out runs/human_study                        # the full study (hours)
     python benchmarks/human_study.py --out runs/human_study_easy --levels easy --seeds 0 --iterations 20
@@ -125,10 +128,44 @@ def stage_eval(args, run: Path) -> dict:
     return r
 
 
+def _order(row: dict) -> tuple:
+    return (LEVELS.index(row["level"]), CONDITIONS.index(row["condition"]),
+            METHODS.index(row["method"]) if row["method"] in METHODS else len(METHODS), row["method"])
+
+
+def merge_results(old: dict, new: dict) -> dict:
+    """``new`` with the rows of ``old`` (an earlier invocation's ``results.json``) that ``new`` did not
+    produce: datasets and runs by name, table rows by (level, condition, method), ordered as the study
+    runs them. ``new``'s command and wall time stand."""
+    merged = dict(new)
+    for key in ("datasets", "runs"):
+        merged[key] = {**old.get(key, {}), **new.get(key, {})}
+    mine = {(r["level"], r["condition"], r["method"]) for r in new.get("table", [])}
+    kept = [r for r in old.get("table", []) if (r["level"], r["condition"], r["method"]) not in mine]
+    merged["table"] = sorted(kept + list(new.get("table", [])), key=_order)
+    return merged
+
+
+def write_results(out: Path, results: dict) -> dict:
+    """Merge ``results`` into ``OUT/results.json`` (an unreadable file is replaced) and write it atomically;
+    returns what was written."""
+    from mixture.training.checkpoint import atomic_write_text
+
+    path = out / "results.json"
+    try:
+        old = json.loads(path.read_text()) if path.is_file() else {}
+    except ValueError:
+        old = {}
+    merged = merge_results(old if isinstance(old, dict) else {}, results)
+    atomic_write_text(json.dumps(merged, indent=1), path)
+    return merged
+
+
 def main(argv=None) -> int:
     import numpy as np
     import torch
 
+    from mixture.training.checkpoint import atomic_write_text
     from mixture.training.stats import bootstrap_iqm, iqm
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -191,16 +228,16 @@ def main(argv=None) -> int:
                 else:
                     row["ci95"] = results["runs"][f"{level}_{cond}_{method}_s{args.seeds[0]}"]["eval"]["ci95"]
                 results["table"].append(row)
-                (out / "results.json").write_text(json.dumps(results, indent=1))
+                write_results(out, results)
     results["wall_s"] = time.perf_counter() - t_start
+    merged = write_results(out, results)
     lines = ["| level | condition | method | steps-to-finish (IQM) | 95 % CI | seeds | per seed | "
              "demos' mean |", "|---|---|---|---:|---|---:|---|---:|"]
-    for r in results["table"]:
+    for r in merged["table"]:
         lines.append(f"| {r['level']} | {r['condition']} | {r['method']} | {r['iqm']:.2f} | "
                      f"[{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] | {r['seeds']} | "
                      f"{', '.join(f'{v:.2f}' for v in r['per_seed'])} | {r['expert_demos']:.2f} |")
-    (out / "results.md").write_text("\n".join(lines) + "\n")
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+    atomic_write_text("\n".join(lines) + "\n", out / "results.md")
     print("\n".join(lines))
     print(f"command: {results['command']}")
     print(json.dumps({"benchmark": "human_study", "table": results["table"], "wall_s": results["wall_s"]}))

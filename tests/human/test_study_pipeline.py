@@ -37,3 +37,13 @@ def test_study_pipeline_runs_and_resumes(tmp_path, capsys):
     assert sorted(p.name for p in (tmp_path / "recordings").rglob("*.jsonl")) == recordings
     assert {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("summary.json")} == mtimes
     assert "| easy | withcomm | nc-ma-gail |" in (tmp_path / "results.md").read_text()
+    # one condition again (cached): the other condition's rows stay in the table, its own are rewritten
+    before = json.loads((tmp_path / "results.json").read_text())
+    argv_one = list(argv)
+    argv_one[argv_one.index("withcomm")] = "--seed"  # "--conditions nocomm --seed 0": nocomm only
+    argv_one.insert(argv_one.index("--seed") + 1, "0")
+    assert human_study.main(argv_one) == 0
+    after = json.loads((tmp_path / "results.json").read_text())
+    assert after["table"] == before["table"] and after["runs"] == before["runs"]
+    assert "--conditions nocomm --seed 0" in after["command"]
+    assert "| easy | withcomm | nc-ma-gail |" in (tmp_path / "results.md").read_text()

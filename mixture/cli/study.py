@@ -87,7 +87,8 @@ def cmd_show(args) -> int:
 
     study = _study(args)
     print(f"{study.name}: {study.description}")
-    print(f"  profile {study.profile}, seeds {list(study.seeds)}, group {study.group}, "
+    per = "".join(f", {v} on {p}" for p, v in study.profiles.items())
+    print(f"  profile {study.profile}{per}, seeds {list(study.seeds)}, group {study.group}, "
           f"threads {study.threads}")
     for preset in study.presets:
         for arm in study.arms:

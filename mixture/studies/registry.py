@@ -12,6 +12,7 @@ A user's study is a small TOML file with the same fields (:func:`load_study`)::
     presets = ["fc-5x5"]
     seeds = [0, 1, 2]
     profile = "paper"          # or "fast" (mixture train --fast)
+    profiles = { "fc-10x10" = "paper" }   # optional: a preset's own profile (the others: profile)
     frames = 327680            # optional: the budget (default: the difficulty's, as mixture train)
     [[arms]]
     name = "mixture"
@@ -93,6 +94,9 @@ class Study:
         seeds: default seeds (``mixture study run --seeds`` overrides).
         frames: the budget in env frames per run (``None``: the difficulty's, as ``mixture train``).
         profile: ``paper`` (the ``mixture train`` defaults) or ``fast`` (``mixture train --fast``).
+        profiles: a preset's own profile where it differs from ``profile`` (``{"fc-10x10": "paper"}``).
+            ``mixture study run`` records the profile each preset ran at here, so that a study run at
+            ``fast`` on the 5x5 presets and at ``paper`` on fc-10x10 is reported as both.
         overrides: ``TrainConfig`` fields for every arm (an arm's own win).
         threads: torch threads (and Ray CPUs) per run; a group of seeds is one task with this many CPUs.
         group: train a (preset, arm)'s seeds as one vectorised group: ``auto`` where it is faster (width
@@ -108,12 +112,17 @@ class Study:
     seeds: tuple[int, ...] = (0, 1, 2)
     frames: int | None = None
     profile: str = "paper"
+    profiles: dict = field(default_factory=dict)
     overrides: dict = field(default_factory=dict)
     threads: int = 1
     group: str = "auto"
     claims: tuple[Claim, ...] = ()
     figure: str = ""
     description: str = ""
+
+    def profile_of(self, preset: str) -> str:
+        """The profile ``preset`` runs at: its entry of ``profiles``, else ``profile``."""
+        return self.profiles.get(preset, self.profile)
 
     def arm(self, name: str) -> Arm:
         for a in self.arms:
@@ -309,6 +318,15 @@ def validate_study(s: Study, where: str | None = None) -> None:
         raise InputError(f"{where}: frames must be a positive integer or absent; got {s.frames!r}")
     if s.profile not in PROFILES:
         raise InputError(f"{where}: profile must be one of {', '.join(PROFILES)}; got {s.profile!r}")
+    if not isinstance(s.profiles, dict):
+        raise InputError(f"{where}: profiles must be a table of preset = profile; got {s.profiles!r}")
+    for preset, prof in s.profiles.items():
+        if preset not in s.presets:
+            raise InputError(f"{where}: profiles names preset {preset!r}, not one of the study's presets; "
+                             f"presets: {', '.join(s.presets)}")
+        if prof not in PROFILES:
+            raise InputError(f"{where}: profiles[{preset!r}] must be one of {', '.join(PROFILES)}; "
+                             f"got {prof!r}")
     if s.group not in GROUPING:
         raise InputError(f"{where}: group must be one of {', '.join(GROUPING)}; got {s.group!r}")
     if isinstance(s.threads, bool) or not isinstance(s.threads, int) or s.threads < 1:

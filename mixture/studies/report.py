@@ -286,11 +286,20 @@ def report(out: str | Path, dest: str | Path | None = None, studies: list[Study]
             cfg = trial_config(study, preset, study.arms[0], study.seeds[0], out)
             per.setdefault(total_iterations(cfg) * cfg.frames_per_batch, []).append(preset)
         budget = "; ".join(f"{f:,} frames ({', '.join(ps)})" for f, ps in per.items())
-        profile = f"profile `{study.profile}`"
-        paper = [a.title for a in arms if any(trial_profile(study, p, a) == "paper" for p in study.presets)]
-        if study.profile == "fast" and paper:
-            profile += (f" (the paper profile for {', '.join(paper)}: `--fast` is validated only for methods "
-                        "with online BC, docs/studies.md#profiles)")
+        fast = [p for p in study.presets if study.profile_of(p) == "fast"]
+        if study.profiles:  # presets at different profiles
+            by = defaultdict(list)
+            for p in study.presets:
+                by[study.profile_of(p)].append(p)
+            profile = "profile " + ", ".join(f"`{v}` on {', '.join(ps)}" for v, ps in by.items())
+        else:
+            profile = f"profile `{study.profile}`"
+        paper = [a.title for a in arms if any(trial_profile(study, p, a) == "paper" for p in fast)]
+        if paper:
+            profile += (f" (the paper profile for {', '.join(paper)}"
+                        + (f" on {', '.join(fast)}" if study.profiles else "")
+                        + ": `--fast` is validated only for methods with online BC, "
+                          "docs/studies.md#profiles)")
         lines += [f"## {study.name}", "", study.description or "", "",
                   f"{profile}, budget {budget} per run, seeds "
                   f"{', '.join(map(str, study.seeds))}", "",

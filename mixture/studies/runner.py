@@ -51,11 +51,12 @@ def trial_config(study: Study, preset: str, arm: Arm, seed: int, out: Path):
 
 
 def trial_profile(study: Study, preset: str, arm: Arm) -> str:
-    """The profile ``arm`` runs at on ``preset``: ``paper``, or ``fast`` where the study asks for it and
-    ``--fast`` is validated for the arm (online BC, or an offline method; docs/studies.md#profiles)."""
+    """The profile ``arm`` runs at on ``preset``: ``paper``, or ``fast`` where the study asks for it on that
+    preset (:meth:`Study.profile_of`) and ``--fast`` is validated for the arm (online BC, or an offline
+    method; docs/studies.md#profiles)."""
     from mixture.training.config import fast_validated, make_config
 
-    if study.profile != "fast":
+    if study.profile_of(preset) != "fast":
         return "paper"
     return "fast" if fast_validated(make_config(preset, arm.algo, **{**study.overrides, **arm.overrides})) \
         else "paper"
@@ -173,6 +174,7 @@ def select(study: Study, *, seeds=None, presets=None, arms=None, profile=None, f
             raise InputError(f"--presets: study {study.name!r} has no preset {unknown[0]!r}; presets: "
                              f"{', '.join(study.presets)}")
         changes["presets"] = tuple(p for p in study.presets if p in presets)
+        changes["profiles"] = {p: v for p, v in study.profiles.items() if p in presets}
         # a claim judged on named presets keeps the selected ones; one left with none is dropped
         changes["claims"] = tuple(
             dataclasses.replace(c, presets=tuple(p for p in c.presets if p in presets)) if c.presets else c
@@ -184,8 +186,9 @@ def select(study: Study, *, seeds=None, presets=None, arms=None, profile=None, f
         kept = set(arms)
         changes["claims"] = tuple(c for c in changes.get("claims", study.claims)
                                   if c.arm in kept and all(x in kept for x in c.against))
-    if profile:
+    if profile:  # the one profile of every selected preset
         changes["profile"] = profile
+        changes["profiles"] = {}
     if frames:
         changes["frames"] = int(frames)
     if not changes:
@@ -376,7 +379,9 @@ def _merge_claims(old: list[dict], new: list[dict]) -> list[dict]:
 
 
 def record_study(study: Study, out: Path) -> Path:
-    """Write ``OUT/studies/<name>.json``; seeds already recorded there are kept (a report covers them)."""
+    """Write ``OUT/studies/<name>.json``; seeds, presets and arms already recorded there are kept (a report
+    covers them), each preset with the profile it ran last at (``profiles`` names the presets whose profile
+    is not the record's ``profile``)."""
     from mixture.training.checkpoint import atomic_write_text
 
     path = out / "studies" / f"{study.name}.json"
@@ -390,6 +395,13 @@ def record_study(study: Study, out: Path) -> Path:
             names = {a["name"] for a in data["arms"]}
             data["arms"] = [a for a in old.get("arms", []) if a["name"] not in names] + list(data["arms"])
             data["claims"] = _merge_claims(old.get("claims", []), data["claims"])
+            # each preset keeps the profile it ran at; this run's presets take this run's
+            was = old.get("profiles", {})
+            ran = {p: was.get(p, old.get("profile", "paper")) for p in old.get("presets", [])}
+            ran.update({p: study.profile_of(p) for p in study.presets})
+            if any(v != data["profile"] for v in ran.values()):  # mixed: the record's profile stays
+                data["profile"] = old.get("profile", data["profile"])
+            data["profiles"] = {p: v for p, v in ran.items() if v != data["profile"]}
         except (OSError, ValueError):
             pass
     from mixture.studies.registry import STUDIES

@@ -130,6 +130,38 @@ def test_report_leaves_out_a_run_of_another_configuration_and_says_why(tmp_path)
         report(tmp_path / "empty", None)
 
 
+def test_a_study_run_at_two_profiles_on_two_presets_is_recorded_and_reported_as_both(tmp_path):
+    """fig9 at ``fast`` on the 5x5 presets and at ``paper`` on fc-10x10 (where fig6-medium's paper run of
+    the same arm lives): the record keeps each preset's profile, and the report counts both presets' runs."""
+    from mixture.studies.runner import record_study
+
+    study = _study(presets=("fc-5x5", "pp-5x5"))
+    fast_fc = select(study, presets=["fc-5x5"], profile="fast")
+    paper_pp = select(study, presets=["pp-5x5"], profile="paper")
+    assert trial_config(fast_fc, "fc-5x5", study.arm("ours"), 0, tmp_path) != trial_config(
+        select(study, presets=["fc-5x5"], profile="paper"), "fc-5x5", study.arm("ours"), 0, tmp_path)
+    for seed in range(2):
+        fake_run(tmp_path, fast_fc, "fc-5x5", "ours", seed, [40, 30, 20, 10.0 + seed])
+        fake_run(tmp_path, paper_pp, "pp-5x5", "ours", seed, [40, 30, 20, 20.0 + seed])
+    record_study(fast_fc, tmp_path)
+    record_study(paper_pp, tmp_path)
+    data = json.loads((tmp_path / "studies" / "synthetic.json").read_text())
+    assert (data["presets"], data["profile"], data["profiles"]) == (["fc-5x5", "pp-5x5"], "fast",
+                                                                    {"pp-5x5": "paper"})
+    res = report(tmp_path, tmp_path / "rep", plots=False)
+    table = res["tables"]["synthetic"]
+    assert table[("fc-5x5", "ours")][3] == 2 and table[("pp-5x5", "ours")][3] == 2
+    assert table[("fc-5x5", "ours")][0] == pytest.approx(10.5) and table[("pp-5x5", "ours")][0] == 20.5
+    assert not res["left_out"].get("synthetic")
+    assert "profile `fast` on fc-5x5, `paper` on pp-5x5" in (tmp_path / "rep" / "report.md").read_text()
+    # run again at fast on both presets, the record's pp-5x5 becomes fast: its paper runs are left out
+    record_study(select(study, profile="fast"), tmp_path)
+    data = json.loads((tmp_path / "studies" / "synthetic.json").read_text())
+    assert (data["profile"], data["profiles"]) == ("fast", {})
+    res = report(tmp_path, tmp_path / "rep", plots=False)
+    assert len(res["left_out"]["synthetic"]) == 2 and ("pp-5x5", "ours") not in res["tables"]["synthetic"]
+
+
 def test_plan_skips_done_runs_resumes_interrupted_ones_and_groups_fresh_seeds(tmp_path):
     study = _study()
     fake_run(tmp_path, study, "fc-5x5", "ours", 0, [40, 30, 20, 10.0])  # done

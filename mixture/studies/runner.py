@@ -209,7 +209,10 @@ def plan(study: Study, out: str | os.PathLike) -> Plan:
             arm_dir = out / preset / arm.name
             cfgs = {s: trial_config(study, preset, arm, s, arm_dir / f"seed_{s}") for s in study.seeds}
             for s, cfg in cfgs.items():
-                check_same_run(cfg, arm_dir / f"seed_{s}")
+                try:
+                    check_same_run(cfg, arm_dir / f"seed_{s}")
+                except InputError as err:
+                    raise InputError(f"{err}{_other_profile_hint(study, preset, arm, s, arm_dir)}") from None
             missing = []
             for s, cfg in cfgs.items():
                 if run_done(cfg, arm_dir / f"seed_{s}"):
@@ -237,6 +240,20 @@ def plan(study: Study, out: str | os.PathLike) -> Plan:
                 trials.append(Trial(preset, arm.name, [s], arm_dir / f"seed_{s}", False, s in partial,
                                     json.loads(cfgs[s].to_json()), first.threads))
     return Plan(study, out, trials, done)
+
+
+def _other_profile_hint(study: Study, preset: str, arm: Arm, seed: int, arm_dir: Path) -> str:
+    """Where the refused run directory holds this arm's run at the other profile, how to use it."""
+    mine = study.profile_of(preset)
+    other = "paper" if mine == "fast" else "fast"
+    at_other = dataclasses.replace(study, profile=other, profiles={})
+    try:
+        check_same_run(trial_config(at_other, preset, arm, seed, arm_dir / f"seed_{seed}"),
+                       arm_dir / f"seed_{seed}")
+    except InputError:
+        return ""
+    return (f". It is this arm's run at the {other} profile: run {preset} with `--presets {preset} --profile "
+            f"{other}` to use it (docs/studies.md#profiles)")
 
 
 def _finished_elsewhere(p: Plan, arm: str) -> list[tuple[str, str, int]]:

@@ -2,6 +2,7 @@
 the statistics against an exact bootstrap; what ``plan`` runs, skips and resumes."""
 
 import csv
+import dataclasses
 import itertools
 import json
 
@@ -154,6 +155,14 @@ def test_a_study_run_at_two_profiles_on_two_presets_is_recorded_and_reported_as_
     assert table[("fc-5x5", "ours")][0] == pytest.approx(10.5) and table[("pp-5x5", "ours")][0] == 20.5
     assert not res["left_out"].get("synthetic")
     assert "profile `fast` on fc-5x5, `paper` on pp-5x5" in (tmp_path / "rep" / "report.md").read_text()
+    # planning both presets at fast refuses pp-5x5's directory, and says which profile its run is
+    with pytest.raises(InputError, match="run at the paper profile: run pp-5x5 with `--presets pp-5x5 "
+                                         "--profile paper`"):
+        plan(select(study, profile="fast"), tmp_path)
+    with pytest.raises(InputError) as err:  # a run of another configuration altogether: no such hint
+        plan(select(dataclasses.replace(study, overrides={**study.overrides, "lr": 0.5}), presets=["pp-5x5"],
+                    profile="paper"), tmp_path)
+    assert "another configuration" in str(err.value) and "profile" not in str(err.value)
     # run again at fast on both presets, the record's pp-5x5 becomes fast: its paper runs are left out
     record_study(select(study, profile="fast"), tmp_path)
     data = json.loads((tmp_path / "studies" / "synthetic.json").read_text())

@@ -136,8 +136,10 @@ def _order(row: dict) -> tuple:
 def merge_results(old: dict, new: dict) -> dict:
     """``new`` with the rows of ``old`` (an earlier invocation's ``results.json``) that ``new`` did not
     produce: datasets and runs by name, table rows by (level, condition, method), ordered as the study
-    runs them. ``new``'s command and wall time stand."""
+    runs them. ``new``'s command and wall time stand; ``commands`` lists every invocation's, oldest first."""
     merged = dict(new)
+    earlier = old.get("commands", [old["command"]] if "command" in old else [])
+    merged["commands"] = list(dict.fromkeys([*earlier, *new.get("commands", []), new["command"]]))
     for key in ("datasets", "runs"):
         merged[key] = {**old.get(key, {}), **new.get(key, {})}
     mine = {(r["level"], r["condition"], r["method"]) for r in new.get("table", [])}

@@ -46,4 +46,5 @@ def test_study_pipeline_runs_and_resumes(tmp_path, capsys):
     after = json.loads((tmp_path / "results.json").read_text())
     assert after["table"] == before["table"] and after["runs"] == before["runs"]
     assert "--conditions nocomm --seed 0" in after["command"]
+    assert after["commands"] == [before["command"], after["command"]]  # both invocations named
     assert "| easy | withcomm | nc-ma-gail |" in (tmp_path / "results.md").read_text()

@@ -7,8 +7,9 @@ its last checkpoint, so rerunning the same command continues the study):
 1. **recordings** — ``OUT/recordings/<level>_<condition>/``: ``--participants`` games per level and condition
    played by the fair synthetic participant (:func:`mixture.human.autopilot.simulate`: it sees only what the
    screen shows; one key every ``--key-interval`` s, a random key with probability ``--noise``; participant
-   ``i`` plays env seed ``--seed + i``). With ``--recordings DIR`` the recordings under ``DIR`` (real ones,
-   from ``mixture play``) are used instead.
+   ``i`` plays env seed ``--seed + i``; a game killed before its end record is set aside as
+   ``*.jsonl.unfinished`` and played again). With ``--recordings DIR`` the recordings under ``DIR`` (real
+   ones, from ``mixture play``) are used instead.
 2. **datasets** — ``OUT/datasets/<level>_<condition>``: ``mixture convert-recordings`` of them (withComm
    datasets keep the messages).
 3. **training** — ``OUT/runs/<level>_<condition>_<method>_s<seed>``: ``mixture train --demos DATASET
@@ -55,12 +56,25 @@ def stage_recordings(args, level: str, cond: str, out: Path, log) -> Path:
     folder = out / "recordings" / f"{level}_{cond}"
     folder.mkdir(parents=True, exist_ok=True)
     for i, pid in enumerate(participant_ids(args.participants)):
-        if list(folder.glob(f"{pid}_*.jsonl")):
+        played = sorted(folder.glob(f"{pid}_*.jsonl"))
+        if any(_finished(p) for p in played):
             continue  # played in an earlier run of the study
+        for p in played:  # a game killed mid-way (no end record): set aside, and played again from its seed
+            p.rename(p.with_name(p.name + ".unfinished"))
         game = simulate(level, cond, key_interval_s=args.key_interval, noise=args.noise, seed=args.seed + i,
                         player_seed=args.seed + i, participant=pid, out_dir=folder)
         log(f"  {level} {cond} {pid}: {game.outcome}, {game.rounds_played} rounds, {game.elapsed():.0f} s")
     return folder
+
+
+def _finished(path: Path) -> bool:
+    """Whether the recording at ``path`` reached its end record (a killed simulation leaves it without)."""
+    from mixture.human.recording import RecordingError, read_recording
+
+    try:
+        return read_recording(path).complete
+    except RecordingError:
+        return False
 
 
 def stage_dataset(args, level: str, cond: str, recordings: Path, out: Path) -> tuple[Path, dict]:

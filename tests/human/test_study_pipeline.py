@@ -48,3 +48,34 @@ def test_study_pipeline_runs_and_resumes(tmp_path, capsys):
     assert "--conditions nocomm --seed 0" in after["command"]
     assert after["commands"] == [before["command"], after["command"]]  # both invocations named
     assert "| easy | withcomm | nc-ma-gail |" in (tmp_path / "results.md").read_text()
+
+
+def test_a_recording_killed_mid_game_is_played_again(tmp_path):
+    """A simulation killed before its end record (the study stopped mid-game) must not count as played: the
+    rerun sets the file aside and plays the participant again, so the dataset holds every game."""
+    import argparse
+
+    sys.path.insert(0, str(BENCH))
+    try:
+        import human_study
+    finally:
+        sys.path.remove(str(BENCH))
+    from mixture.human.recording import read_recording
+
+    args = argparse.Namespace(recordings=None, participants=2, key_interval=0.6, noise=0.1, seed=0)
+    folder = human_study.stage_recordings(args, "easy", "nocomm", tmp_path, lambda msg: None)
+    first = sorted(folder.glob("sim01_*.jsonl"))
+    assert len(first) == 1 and read_recording(first[0]).complete
+    whole = read_recording(first[0])
+    lines = first[0].read_text().splitlines(keepends=True)
+    first[0].write_text("".join(lines[:-1]))  # killed before the end record
+    assert not read_recording(first[0]).complete
+    other = sorted(folder.glob("sim02_*.jsonl"))
+    mtime = other[0].stat().st_mtime_ns
+    human_study.stage_recordings(args, "easy", "nocomm", tmp_path, lambda msg: None)
+    again = sorted(folder.glob("sim01_*.jsonl"))
+    assert len(again) == 1 and read_recording(again[0]).complete
+    assert [t["turn"] for t in read_recording(again[0]).turns] == [t["turn"] for t in whole.turns]
+    assert read_recording(again[0]).end["outcome"] == whole.end["outcome"]
+    assert len(list(folder.glob("sim01_*.jsonl.unfinished"))) == 1  # set aside, not lost
+    assert other[0].stat().st_mtime_ns == mtime  # the finished game is not played again

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -123,8 +124,13 @@ def cmd_show(args) -> int:
 def cmd_run(args) -> int:
     from mixture.studies import run_study
 
-    result = run_study(_study(args), args.out, parallel=args.parallel, address=args.address,
-                       archive=args.archive)
+    try:
+        result = run_study(_study(args), args.out, parallel=args.parallel, address=args.address,
+                           archive=args.archive)
+    except KeyboardInterrupt as err:  # Ctrl-C or SIGTERM: Ray is shut down, the checkpoints are on disk
+        print(f"interrupted ({err or 'Ctrl-C'}): Ray was shut down; run the same command again to resume "
+              f"from the checkpoints in {args.out}", file=sys.stderr)
+        return 130
     n_fail = len(result["failed"])
     print(f"finished: {len(result['done'])} tasks done, {n_fail} failed, {result['skipped']} runs were "
           f"already done; report: mixture study report {args.out}")

@@ -482,8 +482,6 @@ def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = No
         raise InputError(f"--parallel must be a positive integer; got {parallel}")
     started = False
     previous = None
-    if threading.current_thread() is threading.main_thread():  # kill PID: shut Ray and its workers down too
-        previous = signal.signal(signal.SIGTERM, _sigterm)
     if not ray.is_initialized():
         kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=True, logging_level="ERROR")
         if address:
@@ -491,6 +489,10 @@ def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = No
         else:
             ray.init(num_cpus=max(threads, (parallel or max(1, cores // threads)) * threads), **kw)
         started = True
+    # kill PID: shut Ray and its workers down too. Installed *after* ray.init, whose core worker replaces
+    # the SIGTERM handler with one that aborts the driver (status 134, a stack dump, no ray.shutdown).
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _sigterm)
     limit = parallel or max(1, int(ray.cluster_resources().get("CPU", cores)) // threads)
     task = ray.remote(max_calls=1)(execute_trial)
     t0 = time.time()

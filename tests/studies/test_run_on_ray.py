@@ -104,3 +104,35 @@ def test_a_killed_study_resumes_without_recomputing_finished_runs(tmp_path):
     assert rep.returncode == 0, rep.stderr
     md = (out / "report" / "report.md").read_text()
     assert "| pp-5x5 |" in md and "beats-all" in md
+
+
+@pytest.mark.heavy
+def test_sigterm_to_the_driver_shuts_ray_down_and_says_how_to_resume(tmp_path):
+    """`kill PID` of `mixture study run` (docs/studies.md): the driver shuts its Ray instance down — the
+    training worker stops, no abort (status 134) — and its last line says how to resume. Seen here before
+    the fix: Ray's core worker had replaced the driver's SIGTERM handler, which then never ran."""
+    study = tmp_path / "tiny.toml"
+    study.write_text(STUDY.split("[[arms]]")[0] + '[[arms]]\nname = "long"\nalgo = "nc-ma-gail"\n'
+                     "overrides = { iterations = 1000 }\n")
+    out = tmp_path / "out"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(_cmd(study, out), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, start_new_session=True)
+    metrics = out / "pp-5x5" / "long" / "seed_0" / "metrics.csv"
+    try:
+        deadline = time.time() + 150
+        while _rows(metrics) < 3 and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.communicate()[0]  # training
+        proc.send_signal(signal.SIGTERM)  # the driver only, as `kill PID` does
+        log = proc.communicate(timeout=60)[0]
+        assert proc.returncode == 130, (proc.returncode, log)
+        assert "Ray was shut down; run the same command again to resume" in log, log
+        assert "SIGTERM received" not in log  # Ray's abort handler did not run
+        rows = _rows(metrics)
+        time.sleep(3.0)
+        assert _rows(metrics) == rows  # the worker is gone: nothing trains on
+        assert rows < 1001
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)

@@ -128,8 +128,8 @@ def cmd_run(args) -> int:
         result = run_study(_study(args), args.out, parallel=args.parallel, address=args.address,
                            archive=args.archive)
     except KeyboardInterrupt as err:  # Ctrl-C or SIGTERM: Ray is shut down, the checkpoints are on disk
-        print(f"interrupted ({err or 'Ctrl-C'}): Ray was shut down; run the same command again to resume "
-              f"from the checkpoints in {args.out}", file=sys.stderr)
+        print(f"interrupted ({str(err) or 'Ctrl-C'}): Ray was shut down; run the same command again to "
+              f"resume from the checkpoints in {args.out}", file=sys.stderr)
         return 130
     n_fail = len(result["failed"])
     print(f"finished: {len(result['done'])} tasks done, {n_fail} failed, {result['skipped']} runs were "

@@ -1,6 +1,6 @@
-"""A tiny study (1 preset x 2 arms x 2 seeds) on a local Ray instance: killed mid-run (kill -9 of its whole
-process group), then run again: the finished arm is not recomputed, the interrupted one resumes from its
-checkpoint, and a failing arm is reported with its log without stopping the others."""
+"""A tiny study (1 preset x 2 arms x 2 seeds) on a local Ray instance: killed mid-run (kill -9 of every
+process of its session), then run again: the finished arm is not recomputed, the interrupted one resumes
+from its checkpoint, and a failing arm is reported with its log without stopping the others."""
 
 import json
 import os
@@ -50,6 +50,32 @@ def _cmd(study, out):
             "--parallel", "1"]
 
 
+def _kill_session(sid: int) -> None:
+    """SIGKILL every process of session ``sid`` and wait until none is left running. Killing the process
+    group is not enough: Ray's raylet starts each worker in a process group of its own (same session), and
+    that worker only notices its raylet's death a moment later — on a fast machine long enough to finish
+    the arm it was training."""
+    deadline = time.time() + 30
+    while True:
+        alive = []
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue  # exited meanwhile
+            if int(fields[3]) == sid and fields[0] != "Z":  # fields: state, ppid, pgrp, session, ...
+                alive.append(int(stat.parent.name))
+        if not alive:
+            return
+        assert time.time() < deadline, f"processes of session {sid} still alive: {alive}"
+        for pid in alive:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        time.sleep(0.1)
+
+
 def _rows(path: Path) -> int:
     return max(0, len(path.read_text().splitlines()) - 1) if path.exists() else 0
 
@@ -67,7 +93,7 @@ def test_a_killed_study_resumes_without_recomputing_finished_runs(tmp_path):
     while _rows(long_metrics) < 4 and time.time() < deadline and proc.poll() is None:
         time.sleep(0.2)
     assert proc.poll() is None, proc.communicate()[0]  # still running: the long arm is mid-way
-    os.killpg(proc.pid, signal.SIGKILL)  # the driver, Ray and its workers
+    _kill_session(proc.pid)  # the driver, Ray and its workers (the driver leads the session)
     first = proc.communicate()[0]
     assert "done pp-5x5/short seeds 0,1" in first, first
     short = out / "pp-5x5" / "short"

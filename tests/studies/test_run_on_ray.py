@@ -55,6 +55,7 @@ def _kill_session(sid: int) -> None:
     group is not enough: Ray's raylet starts each worker in a process group of its own (same session), and
     that worker only notices its raylet's death a moment later — on a fast machine long enough to finish
     the arm it was training."""
+    os.killpg(sid, signal.SIGKILL)  # driver, raylet, GCS (without /proc, all that is killed)
     deadline = time.time() + 30
     while True:
         alive = []

@@ -76,6 +76,9 @@ HELDOUT_DEMO_SEED = 2_000_003
 RESUME_MAY_CHANGE = ("out", "threads", "iterations", "frames")
 #: segments per forward of the held-out BC probe
 PROBE_CHUNK = 256
+#: evaluation keys logged for the policy right after BC pretraining (``pretrain_<key>`` in the first
+#: iteration's metrics row and in ``summary.json``), on the same episodes as iteration 0's evaluation
+PRETRAIN_EVAL_KEYS = ("episode_len_mean", "success_rate")
 
 
 class NonFiniteLossError(RuntimeError):
@@ -226,6 +229,8 @@ class Trainer:
         # BC pretraining (iteration 0 -> 1) is checkpointed after each epoch: epochs done, last epoch stats
         self.pretrain_epochs_done = 0
         self.pretrain_stats: dict = {}
+        # the pretrained policy's evaluation (before any PPO update), one dict a seed; None until it ran
+        self.pretrain_evals: list[dict] | None = None
         self.bests = [math.inf] * S
         self.last_evals: list[dict] = [{} for _ in range(S)]
         self.timings = {"collect": 0.0, "discriminator": 0.0, "policy": 0.0, "evaluate": 0.0}
@@ -647,7 +652,8 @@ class Trainer:
             "torch_rng": torch.get_rng_state() if solo else self.rngs[k].get_state(),
             "gen": self.gens[k].get_state(),
             "bc_pretrain": {"epochs": self.pretrain_epochs_done,
-                            "stats": {name: float(v[k]) for name, v in self.pretrain_stats.items()}},
+                            "stats": {name: float(v[k]) for name, v in self.pretrain_stats.items()},
+                            "eval": None if self.pretrain_evals is None else self.pretrain_evals[k]},
         }
         if self.normalizers[k] is not None:
             state["normalizer"] = self.normalizers[k].state_dict()
@@ -720,6 +726,8 @@ class Trainer:
         self.pretrain_epochs_done = pre[0]["epochs"]
         self.pretrain_stats = {name: torch.tensor([p["stats"][name] for p in pre], dtype=torch.float64)
                                for name in pre[0]["stats"]}
+        evals = [p.get("eval") for p in pre]
+        self.pretrain_evals = evals if all(e is not None for e in evals) else None
         self.last_evals = [m["last_eval"] for m in members]
         if self.S == 1:
             self.loss.load_state_dict(first["loss"])
@@ -804,6 +812,11 @@ class Trainer:
                 self.save_checkpoint()  # long pretraining (50 epochs in fig9) resumes from its last epoch
                 t0 = time.perf_counter()
             rows.update(self.pretrain_stats)
+            if self.pretrain_evals is None:  # what pretraining alone gives, on iteration 0's episodes
+                self.pretrain_evals = self.evaluate_seeds()
+                t0 = time.perf_counter()
+            for key in PRETRAIN_EVAL_KEYS:
+                rows[f"pretrain_{key}"] = [ev[key] for ev in self.pretrain_evals]
         data = self.collector.rollout()
         data = data.reshape(self.S, -1, *data.shape[1:])  # [S, E, T]
         t1 = time.perf_counter()
@@ -900,6 +913,9 @@ class Trainer:
         for key in ("bc_train_loss", "bc_heldout_loss"):
             if key in ev:
                 summary[key] = ev[key]
+        if self.pretrain_evals is not None:
+            for key in PRETRAIN_EVAL_KEYS:
+                summary[f"pretrain_{key}"] = self.pretrain_evals[k][key]
         return summary
 
     def write_summary(self) -> dict:

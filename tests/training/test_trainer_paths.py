@@ -5,15 +5,17 @@ non-finite-gradient guard, the optimisers' settings and demo sets without metada
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pytest
 import torch
-from trainopts import TINY, rollout_segments
+from trainopts import TINY, kill_after, rollout_segments
 
 from mixture.data import DatasetError, generate_demos
 from mixture.data.segments import split_segments
 from mixture.objectives import BCLoss
 from mixture.training.config import make_config
+from mixture.training.metrics import read_metrics
 from mixture.training.trainer import NonFiniteLossError, Trainer
 
 
@@ -53,6 +55,34 @@ def test_bc_pretraining_runs_once_and_lowers_the_demo_nll(tmp_path, monkeypatch,
     assert calls == [0, 0, 0]  # three epochs before the first PPO iteration, none afterwards
     assert after_pretraining < before - 0.1
     assert ("loss_bc" in row) == (bc == "online")  # the PPO iteration's own BC term
+
+
+def test_the_pretrained_policy_is_evaluated_before_ppo_and_kept_across_a_resume(tmp_path, monkeypatch):
+    """The first iteration's row and summary.json carry ``pretrain_episode_len_mean`` / ``_success_rate``:
+    the policy after its BC epochs and before any PPO update, on iteration 0's evaluation episodes
+    (expected value: a second trainer's ten BC epochs by hand, then its evaluation)."""
+    cfg = make_config("pcp-5x5", "mixture", seed=0, **(TINY | {"iterations": 3}), bc="offline",
+                      bc_pretrain_epochs=10)
+    by_hand = Trainer(cfg, tmp_path / "by_hand")
+    untrained = by_hand.evaluate_seeds()[0]
+    for _ in range(10):
+        by_hand._bc_epoch()
+    expected = by_hand.evaluate_seeds()[0]
+    assert expected["episode_len_mean"] < untrained["episode_len_mean"]  # pretraining shows in this case
+
+    killed = Trainer(cfg, tmp_path / "run")
+    kill_after(killed, monkeypatch, 2)  # dies in iteration 3, after iteration 2's checkpoint
+    with pytest.raises(KeyboardInterrupt):
+        killed.run()
+    rows = read_metrics(tmp_path / "run" / "metrics.csv")
+    assert rows[1]["iteration"] == 1
+    for key in ("episode_len_mean", "success_rate"):
+        assert rows[1][f"pretrain_{key}"] == pytest.approx(expected[key], abs=1e-9)
+        assert all(f"pretrain_{key}" not in r for r in rows[2:])  # logged once, in the first PPO iteration
+    summary = Trainer(cfg, tmp_path / "run").run(resume=True)  # restored from the checkpoint, not re-run
+    assert summary["pretrain_episode_len_mean"] == pytest.approx(expected["episode_len_mean"], abs=1e-9)
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["pretrain_success_rate"] == (
+        pytest.approx(expected["success_rate"], abs=1e-9))
 
 
 def test_bc_pretraining_defaults_and_refusals():

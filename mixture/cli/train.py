@@ -35,6 +35,8 @@ OVERRIDE_FLAGS: tuple[tuple[str, type, str], ...] = (
                             "GRU state, so >= the longest demo episode clones whole episodes"),
     ("bc_pretrain_epochs", int, "BC epochs before PPO (50 with --bc offline, else 0; > 0 with --bc online: "
                                 "pretrain, then online BC)"),
+    ("critic_warmup_iterations", int, "not the paper's: the first N PPO iterations train only the critic "
+                                      "(and the discriminator), the policy frozen (0)"),
     ("ppo_epochs", int, "PPO epochs over each iteration's segments (3)"),
     ("entropy_coef", float, "entropy bonus coefficient (0: none, as the paper)"),
     ("lmbda", float, "GAE lambda (0.5)"),

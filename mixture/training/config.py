@@ -94,6 +94,9 @@ class TrainConfig:
     bc: str | None = None
     bc_coef: float | None = None
     bc_pretrain_epochs: int | None = None  # BC epochs before PPO: 50 with bc="offline", else 0
+    # not the paper's: the first N PPO iterations fit only the critic (policy, channel and MIM decoder
+    # frozen; the discriminator trains as usual), so a BC-pretrained policy meets a critic fit to its returns
+    critic_warmup_iterations: int = 0
     mim_coef: float | None = None  # 0.1 easy, 0.01 otherwise
     # not the paper's: each action agent predicts whether its own cell burns (FireCommander; the env writes
     # the label with own_cell_fire_label=True, set automatically); mixture.objectives.own_fire
@@ -210,6 +213,15 @@ def validate(c: TrainConfig) -> None:
     if c.bc_pretrain_epochs and (c.bc == "none" or not get_algorithm(c.algo).ppo):
         raise InputError(f"bc_pretrain_epochs > 0 pretrains the policy by BC before PPO: it needs bc online "
                          f"or offline and a PPO method; got bc {c.bc!r}, algorithm {c.algo!r}")
+    v = c.critic_warmup_iterations
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise InputError(f"critic_warmup_iterations must be a non-negative integer; got {v!r}")
+    if v and not get_algorithm(c.algo).ppo:
+        raise InputError(f"critic_warmup_iterations > 0 freezes the policy for the first PPO iterations: it "
+                         f"needs a PPO method, not algorithm {c.algo!r}")
+    if v and not c.critic_coef > 0:
+        raise InputError(f"critic_warmup_iterations > 0 trains only the critic: it needs critic_coef > 0; "
+                         f"got {c.critic_coef!r}")
     v = c.bc_heldout_steps
     if isinstance(v, bool) or not isinstance(v, int) or v < 0:
         raise InputError(f"bc_heldout_steps must be a non-negative integer; got {c.bc_heldout_steps!r}")

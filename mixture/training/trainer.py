@@ -530,6 +530,7 @@ class Trainer:
         L, mb = c.segment_len, c.segments_per_minibatch
         stats: dict = {}
         count = 0
+        warmup = self.iteration < c.critic_warmup_iterations
         for _ in range(c.ppo_epochs):
             with torch.no_grad():  # recomputed every epoch with the current critic
                 data = self._call(lambda m, d: m.compute_advantage(d), data)
@@ -551,8 +552,11 @@ class Trainer:
                     expert = self._mb(experts, i * mb, (i + 1) * mb)
                     out = self._call_mb(lambda m, b, e: m(b, expert=e), batch, expert)
                 self._check(out, "policy update")
-                total = sum(v for key, v in out.items() if key.startswith("loss_")
-                            and key != "loss_discriminator")
+                if warmup:  # only the critic learns: the policy's terms are logged, not stepped
+                    total = out["loss_critic"]
+                else:
+                    total = sum(v for key, v in out.items() if key.startswith("loss_")
+                                and key != "loss_discriminator")
                 norms = self._step(total)
                 count += 1
                 self._accumulate(stats, out)

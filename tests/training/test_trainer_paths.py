@@ -176,3 +176,46 @@ def test_config_none_overrides_are_literal():
     assert dataclasses.replace(base, max_grad_norm=None) == make_config("fc-5x5", "mixture",
                                                                          max_grad_norm=None)
     assert make_config("fc-5x5", "mixture", lr=None).lr == base.lr  # None fields are still filled
+
+
+@pytest.mark.parametrize("seeds", [[0], [0, 1]])
+def test_critic_warmup_trains_only_the_critic_and_the_discriminator(tmp_path, seeds):
+    """``critic_warmup_iterations=1``: iteration 1 leaves every policy / MIM weight of every seed exactly as
+    initialised (and its PPO ratio at 1: ``kl_approx`` 0) while the critic and discriminator learn;
+    iteration 2 moves the policy."""
+    cfg = make_config("fc-5x5", "mixture", seed=0, **TINY, critic_warmup_iterations=1, mim_coef=0.1)
+    tr = Trainer(cfg, tmp_path / "run", seeds=seeds)
+
+    def weights():
+        return [{name: v.clone() for name, v in tr.member_state_dict(k)["loss"].items()
+                 if v.is_floating_point()} for k in range(len(seeds))]
+
+    def moved(before, after, prefix):
+        names = [n for n in before if n.startswith(prefix)]
+        assert names, prefix
+        return [n for n in names if not torch.equal(before[n], after[n])]
+
+    start = weights()
+    rows = tr.train_iteration()
+    tr.iteration += 1
+    warm = weights()
+    for k in range(len(seeds)):
+        assert moved(start[k], warm[k], "policy.") == []
+        assert moved(start[k], warm[k], "mim.decoder.") == []
+        assert moved(start[k], warm[k], "critic.")
+        assert moved(start[k], warm[k], "disc.")
+        assert rows[k]["kl_approx"] == pytest.approx(0.0, abs=1e-7)
+        assert rows[k]["loss_critic"] > 0
+    tr.train_iteration()
+    after = weights()
+    for k in range(len(seeds)):
+        assert moved(warm[k], after[k], "policy.")
+
+
+def test_critic_warmup_refusals():
+    with pytest.raises(ValueError, match="critic_warmup_iterations must be a non-negative integer"):
+        make_config("pp-5x5", "mixture", critic_warmup_iterations=-1)
+    with pytest.raises(ValueError, match="critic_warmup_iterations > 0 freezes the policy"):
+        make_config("pp-5x5", "bc-dc", critic_warmup_iterations=2)
+    with pytest.raises(ValueError, match="it needs critic_coef > 0"):
+        make_config("pp-5x5", "mixture", critic_warmup_iterations=2, critic_coef=0.0)

@@ -44,12 +44,14 @@ def archive(src: str | Path, dest: str | Path) -> dict:
         ``{"runs": [(preset, arm, seed), ...], "files": n, "unfinished": [(preset, arm, seed), ...]}``.
     """
     from mixture.studies.report import load_recorded
-    from mixture.studies.runner import check_same_run, record_study, run_done, trial_config
+    from mixture.studies.runner import check_budget, check_same_run, record_study, run_done, trial_config
 
     src, dest = Path(src), Path(dest)
     if src.resolve() == dest.resolve():
         raise InputError(f"archive: the source and the destination are the same directory ({src})")
     studies = load_recorded(src)
+    for study in studies:  # before anything is copied: a record of another budget there is refused
+        check_budget(study, dest)
     runs: list[tuple[str, str, int]] = []
     unfinished: list[tuple[str, str, int]] = []
     for study in studies:

@@ -81,6 +81,11 @@ def collect(study: Study, out: Path,
                 d = out / preset / arm.name / f"seed_{seed}"
                 cfg = trial_config(study, preset, arm, seed, d)
                 if not run_done(cfg, d):
+                    if left_out is not None and (d / "summary.json").exists():
+                        try:  # finished under another budget or configuration: say so, as below
+                            check_same_run(cfg, d)
+                        except InputError as e:
+                            left_out.append(f"{preset}/{arm.name} seed {seed}: {e}")
                     continue
                 try:
                     check_same_run(cfg, d)
@@ -122,13 +127,13 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
     details, verdicts = [], []
     for other in others:
         theirs = runs.get((preset, other), [])
-        if len(mine) < 2 or len(theirs) < 2:
-            details.append(f"{other}: {len(theirs)} finished seeds, {claim.arm}: {len(mine)} (needs 2 each)")
-            verdicts.append("missing")
-            continue
         offline = not get_algorithm(study.arm(other).algo).ppo
         if claim.kind == "sample-efficiency" and offline:  # trains on the demos only: no env frames to count
             details.append(f"{other}: an offline method (no env frames), not compared")
+            continue
+        if len(mine) < 2 or len(theirs) < 2:
+            details.append(f"{other}: {len(theirs)} finished seeds, {claim.arm}: {len(mine)} (needs 2 each)")
+            verdicts.append("missing")
             continue
         if claim.kind == "sample-efficiency":
             level = LEVEL_FACTOR * iqm([r.final for r in mine])

@@ -111,6 +111,19 @@ def _group_seeds(arm_dir: Path) -> list[int] | None:
         return None
 
 
+def _solo_resumable(path: Path) -> bool:
+    """Whether ``seed_<k>/checkpoints/last.pt`` can resume a solo run: readable and not a group member's
+    (``Trainer.load_state_dict`` refuses those; a member resumes only with its group's ``group.pt``)."""
+    if not path.exists():
+        return False
+    from mixture.training.checkpoint import load_checkpoint
+
+    try:
+        return "group" not in load_checkpoint(path)
+    except Exception:  # an unreadable checkpoint: the seed starts again
+        return False
+
+
 @dataclass
 class Trial:
     """One Ray task: ``seeds`` of (``preset``, ``arm``) trained as a group (``group``) or one solo seed.
@@ -224,16 +237,23 @@ def plan(study: Study, out: str | os.PathLike) -> Plan:
             first = cfgs[missing[0]]
             grouping = study.group == "always" or (study.group == "auto" and first.width <= 64)
             group_seeds = _group_seeds(arm_dir)
-            unfinished = (group_seeds is not None and any(s in missing for s in group_seeds)
-                          and not any(run_done(first, arm_dir / f"seed_{s}") for s in group_seeds))
+            interrupted = group_seeds is not None and not any(
+                run_done(first, arm_dir / f"seed_{s}") for s in group_seeds)
+            unfinished = interrupted and any(s in missing for s in group_seeds)
             if unfinished:  # an interrupted group: continue it as it was started
                 trials.append(Trial(preset, arm.name, group_seeds, arm_dir, True, True,
                                     json.loads(first.to_json()), first.threads))
                 missing = [s for s in missing if s not in group_seeds]
-            partial = [s for s in missing if (arm_dir / f"seed_{s}" / "checkpoints" / "last.pt").exists()]
+            # a seed's last.pt resumes it alone unless a group wrote it (then its group.pt is gone or
+            # unreadable: the seed starts again)
+            partial = [s for s in missing
+                       if _solo_resumable(arm_dir / f"seed_{s}" / "checkpoints" / "last.pt")]
             fresh = [s for s in missing if s not in partial]
-            solo = partial + (fresh if not (grouping and len(fresh) > 1 and not unfinished) else [])
-            if grouping and len(fresh) > 1 and not unfinished:
+            # a new group would write its group.pt over an interrupted group's (one path an arm), so while
+            # one is there, unselected, the fresh seeds train alone
+            new_group = grouping and len(fresh) > 1 and not interrupted
+            solo = partial + (fresh if not new_group else [])
+            if new_group:
                 trials.append(Trial(preset, arm.name, fresh, arm_dir, True, False,
                                     json.loads(cfgs[fresh[0]].to_json()), first.threads))
             for s in sorted(solo):
@@ -395,6 +415,28 @@ def _merge_claims(old: list[dict], new: list[dict]) -> list[dict]:
     return list(by_key.values()) + merged
 
 
+def _budget(frames: int | None) -> str:
+    return "the difficulty's default budget" if frames is None else f"--frames {frames:,}"
+
+
+def check_budget(study: Study, out: Path) -> None:
+    """Refuse ``study`` where ``OUT/studies/<name>.json`` records it on other presets at another budget: a
+    record holds one ``frames`` for all its presets (the report judges every run by it), so running a second
+    preset at another ``--frames`` would hide the first preset's runs from the report."""
+    path = out / "studies" / f"{study.name}.json"
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    others = [p for p in old.get("presets", []) if p not in study.presets]
+    if others and old.get("frames") != study.frames:
+        want = "" if old.get("frames") is None else f" --frames {old['frames']}"
+        raise InputError(f"{path} records study {study.name} on {', '.join(others)} at "
+                         f"{_budget(old.get('frames'))}; this run asks for {_budget(study.frames)}. A study "
+                         f"directory holds one budget: run `mixture study run {study.name}{want}` here, or "
+                         f"choose another --out")
+
+
 def record_study(study: Study, out: Path) -> Path:
     """Write ``OUT/studies/<name>.json``; seeds, presets and arms already recorded there are kept (a report
     covers them), each preset with the profile it ran last at (``profiles`` names the presets whose profile
@@ -403,6 +445,7 @@ def record_study(study: Study, out: Path) -> Path:
 
     path = out / "studies" / f"{study.name}.json"
     data = study.to_dict()
+    check_budget(study, out)
     if path.exists():
         try:
             old = json.loads(path.read_text())
@@ -456,6 +499,7 @@ def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = No
     if archive is not None and any((Path(archive) / "studies").glob("*.json")):
         restored = copy_records(archive, out)["runs"]
         log(f"restored {len(restored)} finished runs' records from {archive}")
+    check_budget(study, out)
     p = plan(study, out)
     record_study(study, out)
     todo = p.trials

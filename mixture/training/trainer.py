@@ -852,8 +852,8 @@ class Trainer:
         for c, d in zip(self.cfgs, self.dirs):
             atomic_write_text(c.to_json(), d / "config.json")
         if not resumed:
-            for m in self.metrics_logs:
-                m.truncate(0)
+            for m in self.metrics_logs:  # a fresh start: an earlier run's rows go, iteration 0's too
+                m.truncate(-1)
             self.last_evals = self.evaluate_seeds()
             self.bests = [ev["episode_len_mean"] for ev in self.last_evals]
             for m, ev in zip(self.metrics_logs, self.last_evals):

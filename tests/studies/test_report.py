@@ -131,6 +131,40 @@ def test_report_leaves_out_a_run_of_another_configuration_and_says_why(tmp_path)
         report(tmp_path / "empty", None)
 
 
+def test_a_run_finished_at_a_shorter_budget_is_left_out_with_the_reason(tmp_path):
+    """A finished run whose budget ends before the study's is not counted, and the report says why (not a
+    silent skip: an unfinished run of the same configuration is skipped without a word)."""
+    study = _study()
+    short = dataclasses.replace(study, overrides={**study.overrides, "iterations": 2})
+    fake_run(tmp_path, short, "fc-5x5", "ours", 0, [40, 30, 20, 10.0], iterations=2)
+    fake_run(tmp_path, study, "fc-5x5", "ours", 1, [40, 30, 20, 14.0], iterations=1)  # interrupted
+    fake_run(tmp_path, study, "fc-5x5", "ours", 2, [40, 30, 20, 12.0])
+    res = report(tmp_path, tmp_path / "rep", [study], plots=False)
+    assert res["tables"]["synthetic"][("fc-5x5", "ours")] == pytest.approx((12.0, 12.0, 12.0, 1))
+    (why,) = res["left_out"]["synthetic"]
+    assert why.startswith("fc-5x5/ours seed 0: ") and "iterations 2 (wanted 3)" in why
+
+
+def test_a_study_directory_holds_one_budget(tmp_path):
+    """Recording a study on a second preset at another --frames is refused (naming both budgets) before
+    anything is written: the report judges every preset's runs by the record's one budget."""
+    from mixture.studies import get_study
+    from mixture.studies.runner import record_study
+
+    fig8 = get_study("fig8")
+    path = record_study(select(fig8, presets=["pp-5x5"], frames=327680), tmp_path)
+    before = path.read_text()
+    with pytest.raises(InputError, match=r"on pp-5x5 at --frames 327,680; this run asks for the difficulty"):
+        record_study(select(fig8, presets=["fc-5x5"]), tmp_path)
+    with pytest.raises(InputError, match=r"--frames 327680` here"):
+        record_study(select(fig8, presets=["fc-5x5"], frames=40960), tmp_path)
+    assert path.read_text() == before
+    record_study(select(fig8, presets=["fc-5x5"], frames=327680), tmp_path)  # the same budget: recorded
+    assert json.loads(path.read_text())["presets"] == ["pp-5x5", "fc-5x5"]
+    record_study(select(fig8, presets=["pp-5x5", "fc-5x5"], frames=40960), tmp_path)  # the plan's to judge
+    assert json.loads(path.read_text())["frames"] == 40960
+
+
 def test_a_study_run_at_two_profiles_on_two_presets_is_recorded_and_reported_as_both(tmp_path):
     """fig9 at ``fast`` on the 5x5 presets and at ``paper`` on fc-10x10 (where fig6-medium's paper run of
     the same arm lives): the record keeps each preset's profile, and the report counts both presets' runs."""
@@ -191,6 +225,28 @@ def test_plan_skips_done_runs_resumes_interrupted_ones_and_groups_fresh_seeds(tm
     assert all(len(t.seeds) == 1 or t.resume for t in never.trials)
 
 
+def test_plan_keeps_an_interrupted_groups_checkpoint_and_restarts_orphaned_members(tmp_path):
+    """A new group never writes over an unselected interrupted group's group.pt (its seeds train alone
+    meanwhile), and a group member's last.pt without its group.pt is not resumed as a solo run (the
+    trainer refuses that): the seed starts again."""
+    study = _study()
+    ours = tmp_path / "fc-5x5" / "ours"
+    atomic_save({"seeds": [0, 1]}, ours / "checkpoints" / "group.pt")  # seeds 0 and 1, interrupted
+    p = plan(select(study, seeds=[2, 3]), tmp_path)
+    tasks = {(t.arm, tuple(t.seeds)): (t.group, t.resume) for t in p.trials}
+    assert tasks[("ours", (2,))] == (False, False) and tasks[("ours", (3,))] == (False, False)
+    assert tasks[("base", (2, 3))] == (True, False)  # no group there: the fresh seeds group as usual
+    # the interrupted group itself, once selected, resumes as it was started
+    assert {(tuple(t.seeds), t.resume) for t in plan(study, tmp_path).trials if t.arm == "ours"} == {
+        ((0, 1), True), ((2,), False)}
+
+    member = {"group": {"dir": str(tmp_path / "fc-5x5" / "base"), "seeds": [0, 1]}}
+    atomic_save(member, tmp_path / "fc-5x5" / "base" / "seed_1" / "checkpoints" / "last.pt")  # no group.pt
+    atomic_save({}, tmp_path / "fc-5x5" / "base" / "seed_2" / "checkpoints" / "last.pt")  # a solo run's
+    tasks = {(t.arm, tuple(t.seeds)): (t.group, t.resume) for t in plan(study, tmp_path).trials}
+    assert tasks[("base", (0, 1))] == (True, False) and tasks[("base", (2,))] == (False, True)
+
+
 def test_a_task_is_estimated_from_the_wall_time_of_a_finished_run_of_its_arm(tmp_path):
     from mixture.studies.runner import task_hours
 
@@ -232,3 +288,19 @@ def test_sample_efficiency_does_not_compare_an_offline_method(tmp_path):
     assert by_kind["sample-efficiency"]["verdict"] == "not applicable"
     assert "offline method" in by_kind["sample-efficiency"]["details"][0]
     assert by_kind["beats-all"]["verdict"] == "holds"  # 10.0 vs 14.5: final values compare as usual
+
+
+def test_sample_efficiency_is_judged_without_waiting_for_an_offline_arm(tmp_path):
+    """The offline arm is never compared on frames, so its missing runs leave the verdict to the others."""
+    arms = (Arm("ours", "mixture"), Arm("base", "nc-ma-gail"), Arm("bcdc", "bc-dc"))
+    study = Study("synthetic", ("fc-5x5",), arms, seeds=(0, 1), overrides={"iterations": 3},
+                  claims=(Claim("sample-efficiency", "ours", ("base", "bcdc")),))
+    for seed in range(2):
+        fake_run(tmp_path, study, "fc-5x5", "ours", seed, [40.0, 10.5, 10.0, 10.0])
+        fake_run(tmp_path, study, "fc-5x5", "base", seed, [80.0, 79.0, 78.0, 78.0])
+    res = report(tmp_path, tmp_path / "rep", [study], plots=False)
+    claim = res["claims"][0]
+    # ours reaches 11.0 (1.1 x its final 10.0) at 1,000 frames; base never does (its last frames, 3,000)
+    assert claim["verdict"] == "holds", claim["details"]
+    assert any("bcdc: an offline method" in d for d in claim["details"])
+    assert any("1,000 vs 3,000" in d for d in claim["details"])

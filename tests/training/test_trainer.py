@@ -49,6 +49,17 @@ def test_same_seed_same_metrics(tmp_path):
     assert _metrics(tmp_path / "a") != _metrics(tmp_path / "c")
 
 
+def test_a_fresh_run_over_an_old_run_dir_keeps_none_of_its_rows(tmp_path):
+    """Without --resume, a run into a directory that holds an earlier run starts its metrics.csv again:
+    the same rows as a run into an empty directory, iteration 0 once."""
+    cfg = make_config("fc-5x5", "mixture", seed=3, **TINY)
+    Trainer(cfg, tmp_path / "a").run()
+    Trainer(cfg, tmp_path / "b").run()
+    Trainer(cfg, tmp_path / "b").run()
+    assert [r["iteration"] for r in read_metrics(tmp_path / "b" / "metrics.csv")] == [0, 1, 2]
+    assert _metrics(tmp_path / "b") == _metrics(tmp_path / "a")
+
+
 @pytest.mark.parametrize("flags", [{}, {"comm_memory": True}])
 def test_resume_after_a_kill_matches_an_uninterrupted_run(flags, tmp_path, monkeypatch):
     cfg = make_config("fc-5x5", "mixture", seed=5, **(TINY | {"iterations": 4} | flags))

@@ -150,6 +150,36 @@ def cmd_archive(args) -> int:
     return 0
 
 
+def _select_recorded(args) -> list:
+    """The studies recorded in ``args.dir``, each restricted to the selected presets / arms it has (a study
+    with none of them is left out) and seeds, profile, budget; refuses a selection no study has."""
+    from pathlib import Path
+
+    from mixture.errors import InputError
+    from mixture.studies import select
+    from mixture.studies.report import load_recorded
+
+    recorded = load_recorded(Path(args.dir))
+    for flag, wanted, has in (("--presets", args.presets, lambda st: st.presets),
+                              ("--arms", args.arms, lambda st: [a.name for a in st.arms])):
+        known = {x for st in recorded for x in has(st)}
+        unknown = [x for x in wanted or () if x not in known]
+        if unknown:
+            raise InputError(f"{flag}: no study recorded in {args.dir} has {unknown[0]!r}; they have "
+                             f"{', '.join(sorted(known))}")
+    studies = []
+    for st in recorded:
+        presets = [p for p in st.presets if p in args.presets] if args.presets else None
+        arms = [a.name for a in st.arms if a.name in args.arms] if args.arms else None
+        if presets == [] or arms == []:
+            continue
+        studies.append(select(st, seeds=args.seeds, presets=presets, arms=arms, profile=args.profile,
+                              frames=args.frames))
+    if not studies:
+        raise InputError(f"no study recorded in {args.dir} has both the --presets and the --arms selected")
+    return studies
+
+
 def cmd_report(args) -> int:
     from mixture.studies import get_study, select
     from mixture.studies.report import report
@@ -158,6 +188,8 @@ def cmd_report(args) -> int:
     if args.study:
         studies = [select(get_study(s), seeds=args.seeds, presets=args.presets, arms=args.arms,
                           profile=args.profile, frames=args.frames) for s in args.study]
+    elif args.seeds or args.presets or args.arms or args.profile or args.frames is not None:
+        studies = _select_recorded(args)
     result = report(args.dir, args.out, studies, plots=not args.no_plots)
     for c in result["claims"]:
         print(json.dumps({k: c[k] for k in ("study", "preset", "claim", "verdict")}))

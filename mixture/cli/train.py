@@ -186,6 +186,37 @@ def config_from_args(args):
     return cfg, out
 
 
+def check_out_dir(out: Path, seeds: list[int] | None, resume: bool) -> None:
+    """Refuse an ``--out`` whose files a run of this kind would overwrite: a run (solo or group) without
+    ``--resume``, a group's directory for a solo run, a solo run's for a group, or a member directory
+    ``OUT/seed_<k>`` whose checkpoint is a solo run's, for a group that has no checkpoint yet."""
+    group_ckpt = out / "checkpoints" / "group.pt"
+    again = f"{out} already holds a run; pass --resume to continue it or choose another --out"
+    if seeds is None:
+        if group_ckpt.exists() or any(out.glob("seed_*/config.json")):
+            raise InputError(f"{out} holds a group of seeds (mixture train --seeds ...): a solo run there "
+                             "would overwrite its summary.json and hide its seeds; resume the group with its "
+                             "--seeds or choose another --out")
+        if (out / "checkpoints" / "last.pt").exists() and not resume:
+            raise InputError(again)
+        return
+    if (out / "config.json").exists() or (out / "checkpoints" / "last.pt").exists():
+        raise InputError(f"{out} holds a solo run: a group of seeds there would overwrite its summary.json; "
+                         f"choose another --out")
+    if group_ckpt.exists():
+        if not resume:
+            raise InputError(again)
+        return
+    from mixture.training.checkpoint import load_checkpoint
+
+    for s in seeds:
+        member = out / f"seed_{s}" / "checkpoints" / "last.pt"
+        if member.exists() and "group" not in load_checkpoint(member):
+            raise InputError(f"{member.parent.parent} holds a solo run (its checkpoints/last.pt) and {out} "
+                             "has no group checkpoint to resume: a new group would overwrite it; choose "
+                             "another --out")
+
+
 def cmd_train(args) -> int:
     from mixture.training.trainer import Trainer
 
@@ -201,9 +232,7 @@ def cmd_train(args) -> int:
                   "without BC: 77.4 steps under --fast, 20.99 at the paper profile; "
                   "docs/investigations/gail-firecommander.md)", file=sys.stderr)
     seeds = args.seeds if args.seeds and len(args.seeds) > 1 else None
-    ckpt = out / "checkpoints" / ("group.pt" if seeds else "last.pt")
-    if ckpt.exists() and not args.resume:
-        raise InputError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    check_out_dir(out, seeds, args.resume)
     trainer = Trainer(cfg, out, seeds=seeds, progress=not args.no_progress)
     summary = trainer.run(resume=args.resume)
     expert = summary.get("expert_episode_len_mean")

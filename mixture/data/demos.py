@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import hashlib
 import inspect
 import json
@@ -398,7 +399,7 @@ def save_demos(td: TensorDictBase, path: str | os.PathLike, *, meta: dict | None
         with open(tmp / META_FILE, "w") as f:
             json.dump(meta, f, indent=1, sort_keys=True)
         _fsync_tree(tmp)
-        _commit(tmp, path)
+        _commit(tmp, path, overwrite)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -411,8 +412,21 @@ def _umask() -> int:
     return mask
 
 
-def _commit(tmp: Path, path: Path) -> None:
-    """Rename the finished ``tmp`` to ``path`` (moving an existing ``path`` aside first)."""
+def _commit(tmp: Path, path: Path, overwrite: bool) -> None:
+    """Rename the finished ``tmp`` to ``path`` (with ``overwrite``, moving an existing ``path`` aside first).
+
+    Without ``overwrite`` the rename itself refuses a set that appeared at ``path`` while this one was written
+    (a concurrent writer of the same cache entry): ``FileExistsError``, and that set stays."""
+    if not overwrite:
+        try:
+            os.rename(tmp, path)
+        except OSError as err:
+            if err.errno in (errno.EEXIST, errno.ENOTEMPTY):
+                raise FileExistsError(f"{path} appeared while this set was written (another writer); "
+                                      "kept it (pass overwrite=True to replace it)") from err
+            raise
+        _fsync_dir(path.parent)
+        return
     old = None
     if path.exists():
         old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))

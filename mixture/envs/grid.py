@@ -128,7 +128,9 @@ class GridEnv(EnvBase):
         self.n_channels = C = config.n_channels()
         K = 2 * v + 1
         self._K = K
-        self._lut_vision = K <= 12 and P <= 62
+        # (the target rows are float sums of powers of two up to 2^(N + v - 1): exact in float64 while
+        # N + v <= 53; wider maps take the bit-unpacking path)
+        self._lut_vision = K <= 12 and P <= 62 and N + v <= 53
         if self._lut_vision:
             G = len(self.groups)
             rdt = torch.int32 if P <= 30 else torch.int64
@@ -342,7 +344,7 @@ class GridEnv(EnvBase):
                                f"(groups: {', '.join(self.groups)})")
             if a.shape != (self.num_envs, n):
                 if a.shape == (self.num_envs, n, high) and not a.dtype.is_floating_point:
-                    a = a.argmax(-1)  # one-hot
+                    a = self._from_one_hot(a, (g, key), high)
                 else:
                     raise InputError(f"{(g, key)!r} has shape {list(a.shape)}; expected "
                                      f"[{self.num_envs}, {n}] (num_envs, n_agents) of ints in "
@@ -357,6 +359,17 @@ class GridEnv(EnvBase):
         if torch.bitwise_or(actions, torch.sub(top, actions)).min().item() < 0:
             self._range_error(parts, key)
         return actions
+
+    @staticmethod
+    def _from_one_hot(a: torch.Tensor, key: tuple, high: int) -> torch.Tensor:
+        """``[B, n, high]`` one-hot actions (bool or int, as TorchRL's ``OneHot`` spec draws them) ->
+        ``[B, n]`` indices; anything but exactly one 1 per agent is refused."""
+        a = a.long()
+        if a.numel() and (a.min() < 0 or a.max() > 1 or (a.sum(-1) != 1).any()):
+            raise InputError(f"{key!r} of shape {list(a.shape)} is not one-hot (exactly one 1 per agent over "
+                             f"the {high} values); expected ints in [0, {high - 1}] of shape "
+                             f"{list(a.shape[:-1])} (num_envs, n_agents), or their one-hot encoding")
+        return a.argmax(-1)
 
     def _range_error(self, parts: list[torch.Tensor], key: str) -> None:
         for g, a, n_act in zip(self.groups, parts, self._highs):
@@ -549,6 +562,8 @@ class GridEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.num_envs)
             idx = mask.nonzero().squeeze(-1)
+            if idx.numel() == 0:  # nothing to reset: TorchRL keeps every row of the current state
+                return self._output(None)
         else:
             idx = None
         if idx is None:

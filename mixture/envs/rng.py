@@ -46,6 +46,22 @@ def _to_randint(u: torch.Tensor, high: int) -> torch.Tensor:
     return (u * high).long().clamp_(max=high - 1)
 
 
+def stream_seed(*keys: int) -> int:
+    """An env seed in ``[0, 2**62)`` derived from the integers ``keys`` (splitmix64, chained).
+
+    An env seeded ``s`` gives env ``i`` the stream ``s + i`` (Gymnasium's convention), so envs seeded ``0``
+    and ``1`` share all their streams but one. Seeding with ``stream_seed(kind, seed, ...)`` instead starts
+    each key's streams at an unrelated point of a ``2**62``-stream space: two keys' ranges of ``n`` envs
+    overlap with probability about ``2 n / 2**62``. The trainer seeds its training and evaluation envs this
+    way (mixture.training.trainer), so no two seeds of a study, and no two blocks of a seed group, share an
+    episode.
+    """
+    z = torch.tensor(_SALT, dtype=torch.int64)
+    for k in keys:
+        z = _mix(z ^ int(k))
+    return int(z) & ((1 << 62) - 1)
+
+
 class StreamRNG:
     """Per-env random streams.
 

@@ -202,7 +202,7 @@ def select(study: Study, *, seeds=None, presets=None, arms=None, profile=None, f
     if profile:  # the one profile of every selected preset
         changes["profile"] = profile
         changes["profiles"] = {}
-    if frames:
+    if frames is not None:  # 0 is refused by validate_study, not read as "the study's budget"
         changes["frames"] = int(frames)
     if not changes:
         return study

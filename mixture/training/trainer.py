@@ -40,6 +40,7 @@ from mixture.algorithms import get_algorithm
 from mixture.data.replay import ReplaySampler
 from mixture.envs.episodes import first_episodes
 from mixture.envs.presets import PAPER_COMM_SIZE, resolve
+from mixture.envs.rng import stream_seed
 from mixture.errors import InputError
 from mixture.modules import (
     GAILReward,
@@ -65,10 +66,15 @@ from mixture.training.evaluation import episode_stats, evaluate, make_policy_env
 from mixture.training.metrics import MetricsLog
 from mixture.training.stats import bootstrap_iqm, iqm
 
-EVAL_SEED_OFFSET = 1_000_003
+#: keys of :func:`~mixture.envs.rng.stream_seed`: seed ``s``'s training envs are seeded
+#: ``stream_seed(TRAIN_STREAMS, s)`` and its evaluation at iteration ``it``
+#: ``stream_seed(EVAL_STREAMS, s, it)``, so two seeds (or two blocks of a group) never share an env stream;
+#: before 2026-12-25 they were seeded ``s`` and ``s + 1_000_003 + 7919 * it``, and an env seeded ``s`` plays
+#: the streams ``s + i``: seeds ``s`` and ``s + 1`` shared all their env streams but one
+TRAIN_STREAMS, EVAL_STREAMS = 1, 2
 #: the held-out expert set of ``bc_heldout_steps``: env ``i`` of a set seeded ``s`` plays stream ``s + i``, so
-#: the training set (seed 0, at most 256 envs) and the evaluations (``seed + EVAL_SEED_OFFSET + 7919 * it``)
-#: never meet these streams in practice
+#: the training set (seed 0, at most 256 envs) never meets these streams, and the trainer's own envs (seeded
+#: with :func:`~mixture.envs.rng.stream_seed`) meet them with probability ~2**-50
 HELDOUT_DEMO_SEED = 2_000_003
 #: config fields a resumed run may change (``--resume``): where it writes, how many torch threads it uses and
 #: its budget (``iterations`` / ``frames``: nothing else depends on the total, so a run extended on resume
@@ -360,15 +366,16 @@ class Trainer:
         self.actor = self.policy if self.S == 1 else _GroupPolicy(self.ensemble, self.rngs)
         if self.algo.ppo:
             primer = self.policy.make_tensordict_primer()
-            self.env = make_policy_env(self.env_cfg, cfg.num_envs * self.S, cfg.seed, [primer])
+            self.env = make_policy_env(self.env_cfg, cfg.num_envs * self.S,
+                                       stream_seed(TRAIN_STREAMS, cfg.seed), [primer])
             if self.S > 1:
-                self.env.base_env.set_block_seeds(self.seeds)
+                self.env.base_env.set_block_seeds([stream_seed(TRAIN_STREAMS, s) for s in self.seeds])
             self.collector = Collector(self.env, self.actor, frames_per_batch=cfg.frames_per_batch * self.S,
                                        total_frames=-1, auto_register_policy_transforms=False)
         self.eval_env = self._eval_env(cfg.eval_episodes)
 
     def _eval_env(self, episodes: int):
-        return make_policy_env(self.env_cfg, episodes * self.S, self.cfg.seed + EVAL_SEED_OFFSET,
+        return make_policy_env(self.env_cfg, episodes * self.S, stream_seed(EVAL_STREAMS, self.cfg.seed, 0),
                                [self.policy.make_tensordict_primer()])
 
     # ------------------------------------------------------------------ helpers
@@ -587,8 +594,8 @@ class Trainer:
 
     @torch.no_grad()
     def evaluate_seeds(self, episodes: int | None = None) -> list[dict]:
-        """Each seed's evaluation: ``episodes`` first episodes of envs seeded ``seed + EVAL_SEED_OFFSET +
-        7919 * iteration`` under actions sampled from ``seed + 31 * iteration`` (a group runs all seeds'
+        """Each seed's evaluation: ``episodes`` first episodes of envs seeded ``stream_seed(EVAL_STREAMS,
+        seed, iteration)`` under actions sampled from ``seed + 31 * iteration`` (a group runs all seeds'
         episodes as one env, block ``k`` seed ``k``'s)."""
         t0 = time.perf_counter()
         env = self.eval_env
@@ -597,13 +604,13 @@ class Trainer:
             env = self._eval_env(episodes)
         it = self.iteration
         if self.S == 1:
-            env.base_env.set_seed(self.cfg.seed + EVAL_SEED_OFFSET + 7919 * it)
+            env.base_env.set_seed(stream_seed(EVAL_STREAMS, self.cfg.seed, it))
             rng = torch.get_rng_state()  # evaluation must not change the training stream
             torch.manual_seed(self.cfg.seed + 31 * it)
             results = [evaluate(self.policy, env, greedy=self.cfg.greedy_eval)]
             torch.set_rng_state(rng)
         else:
-            env.base_env.set_block_seeds([s + EVAL_SEED_OFFSET + 7919 * it for s in self.seeds])
+            env.base_env.set_block_seeds([stream_seed(EVAL_STREAMS, s, it) for s in self.seeds])
             gens = [torch.Generator().manual_seed(s + 31 * it) for s in self.seeds]
             actor = _GroupPolicy(self.ensemble, gens)
             mode = ExplorationType.DETERMINISTIC if self.cfg.greedy_eval else ExplorationType.RANDOM

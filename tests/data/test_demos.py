@@ -146,6 +146,27 @@ def test_round_trip_comm(tmp_path, pcp_comm_demos):
     assert demo_metadata(td)["comm_heuristic"]["n_clusters"] == 26
 
 
+def test_a_set_that_appears_while_another_is_written_is_kept(tmp_path, pp_demos, monkeypatch):
+    """Two runs caching the same demo set at once: the second writer's rename is refused (FileExistsError,
+    which the trainer reads as "another run cached it") and the first writer's set stays, whole."""
+    from mixture.data import demos as dm
+
+    path, write = tmp_path / "set", dm._write_data
+    other = pp_demos[: pp_demos.shape[0] // 2]  # told apart by its length
+
+    def racing_write(td, data_dir):
+        write(td, data_dir)
+        if not path.exists():  # another process finishes its own set at ``path`` meanwhile
+            monkeypatch.setattr(dm, "_write_data", write)
+            save_demos(other, path, meta=demo_metadata(pp_demos))
+
+    monkeypatch.setattr(dm, "_write_data", racing_write)
+    with pytest.raises(FileExistsError, match="appeared while this set was written"):
+        save_demos(pp_demos, path)
+    assert load_demos(path).shape[0] == other.shape[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["set"]  # no temporary directory left behind
+
+
 def test_save_refuses_to_clobber(tmp_path, pp_demos):
     save_demos(pp_demos, tmp_path / "d")
     with pytest.raises(FileExistsError):

@@ -95,3 +95,38 @@ def test_bad_num_envs_and_render_args():
         env.render(0, mode="human")
     with pytest.raises(ValueError, match="index must be in"):
         env.render(3)
+
+
+def test_one_hot_actions_step_as_their_indices_and_anything_else_is_refused():
+    """TorchRL's ``OneHot`` spec draws bool one-hots: they step as their indices; a ``[B, n, high]`` tensor
+    that is not one-hot (all zeros, two ones, a 7) is refused naming the key, not read as its argmax."""
+    from torchrl.data import OneHot
+
+    idx = torch.tensor([[0, 4, 2], [1, 3, 4]])  # pp-5x5: 3 predators, actions 0..4
+    one_hot = torch.nn.functional.one_hot(idx, 5).bool()
+    assert OneHot(5, shape=(2, 3, 5)).rand().dtype == torch.bool  # what a OneHot spec hands out
+    envs = [make("pp-5x5", num_envs=2, seed=1) for _ in range(2)]
+    tds = [e.reset() for e in envs]
+    tds[0].set(("predator", "action"), idx)
+    tds[1].set(("predator", "action"), one_hot)
+    a, b = (e.step(td)["next"] for e, td in zip(envs, tds))
+    assert torch.equal(a["state"], b["state"])
+    for bad in (torch.zeros(2, 3, 5, dtype=torch.long), one_hot.long() * 7, one_hot | one_hot.roll(1, -1)):
+        td = envs[1].reset()
+        td.set(("predator", "action"), bad)
+        with pytest.raises(ValueError, match=r"\('predator', 'action'\) of shape \[2, 3, 5\] is not one-hot"):
+            envs[1].step(td)
+
+
+def test_a_reset_with_an_all_false_mask_changes_nothing():
+    """An all-False ``_reset`` (no env to reset) is a no-op, not a crash on zero rows."""
+    from tensordict import TensorDict
+
+    env = make("fc-5x5", num_envs=3, seed=0)
+    env.rollout(4, break_when_any_done=False)
+    before = env.get_env_state()
+    td = env.reset(TensorDict({"_reset": torch.zeros(3, 1, dtype=torch.bool)}, [3]))
+    after = env.get_env_state()
+    assert all(torch.equal(before[k], after[k]) for k in env.state_names)
+    assert before["rng"]["counters"].tolist() == after["rng"]["counters"].tolist()
+    assert td.batch_size == torch.Size([3])  # the rows not reset are the caller's (TorchRL's where(~_reset))

@@ -102,3 +102,25 @@ def test_lookup_vision_equals_bit_unpacking(preset):
     assert torch.equal(env._vision(state), env._vision_bits(state))
     rows = torch.tensor([5, 1])
     assert torch.equal(env._vision(state[rows], rows), env._vision_bits(state[rows], rows))
+
+
+@pytest.mark.parametrize("width", [52, 56])
+def test_vision_sees_targets_at_both_ends_of_wide_rows(width):
+    """Rows are packed as float sums of powers of two; past 53 bits those drop the low columns, so maps that
+    wide take the bit-unpacking path. Hand case: a prey beside the agent at each end of a row is seen at the
+    left / right of its 3x3 crop (target channel ``G``, crop ``[dy, dx]``)."""
+    env = make("pp-5x5", num_envs=1, seed=0, map_size=width, vision=1)
+    env.reset()
+    assert env._lut_vision == (width + 1 <= 53)
+    n = env.n_agents
+    env.x.copy_(torch.tensor([[1, width - 2] + [width // 2] * (n - 2)]))
+    env.y.copy_(torch.tensor([[3, 3] + [10] * (n - 2)]))
+    env.target.zero_()
+    env.target.view(1, width, width)[0, 3, 0] = True
+    env.target.view(1, width, width)[0, 3, width - 1] = True
+    state = env.global_state()
+    crops = env._vision(state).view(1, n, env.n_channels, 3, 3)
+    G = len(env.groups)
+    assert crops[0, 0, G].tolist() == [[0, 0, 0], [1, 0, 0], [0, 0, 0]]
+    assert crops[0, 1, G].tolist() == [[0, 0, 0], [0, 0, 1], [0, 0, 0]]
+    assert torch.equal(crops.view(1, n, -1), env._vision_bits(state))

@@ -304,3 +304,25 @@ def test_sample_efficiency_is_judged_without_waiting_for_an_offline_arm(tmp_path
     assert claim["verdict"] == "holds", claim["details"]
     assert any("bcdc: an offline method" in d for d in claim["details"])
     assert any("1,000 vs 3,000" in d for d in claim["details"])
+
+
+def test_report_of_recorded_studies_keeps_to_the_selected_presets_arms_and_seeds(tmp_path, capsys):
+    """``mixture study report DIR --presets P --arms A --seeds S`` (no --study) reports only those runs."""
+    from mixture.cli import main
+    from mixture.studies.runner import record_study
+
+    study = _study((Claim("beats-all", "ours", ("base",)),), presets=("fc-5x5", "pp-5x5"))
+    record_study(study, tmp_path)
+    for preset, arm, seed in itertools.product(study.presets, ("ours", "base"), (0, 1, 2)):
+        fake_run(tmp_path, study, preset, arm, seed, [40.0, 30.0, 20.0, 10.0 + seed])
+    rep = tmp_path / "rep"
+    args = ["study", "report", str(tmp_path), "--out", str(rep), "--no-plots"]
+    assert main(args + ["--presets", "pp-5x5", "--arms", "ours", "--seeds", "0", "2"]) == 0
+    rows = list(csv.DictReader(open(rep / "runs.csv")))
+    assert sorted((r["preset"], r["arm"], r["seed"]) for r in rows) == [("pp-5x5", "ours", "0"),
+                                                                       ("pp-5x5", "ours", "2")]
+    capsys.readouterr()
+    assert main(args + ["--presets", "pcp-5x5"]) == 2
+    assert "--presets: no study recorded" in capsys.readouterr().err
+    assert main(["study", "show", "fig7", "--frames", "0"]) == 2  # 0 frames is refused, not "the default"
+    assert "frames must be a positive integer" in capsys.readouterr().err

@@ -181,6 +181,27 @@ def test_out_of_place_gae_is_torchrls_gae():
         assert torch.equal(a, b)
 
 
+def test_no_two_seeds_share_an_env_stream(tmp_path):
+    """Seed k's training and evaluation envs play streams of their own, in a group and solo. (An env seeded
+    ``s`` gives env ``i`` the stream ``s + i``: seeding seed k's envs with k itself gave seeds 0 and 1 all
+    their streams but one in common, and two blocks of a group the same episodes.)"""
+    group = Trainer(make_config("pp-5x5", "mixture", seed=0, **SMALL), tmp_path / "g", seeds=[0, 1, 2])
+    train = group.env.base_env.rng.seeds.tolist()
+    assert len(set(train)) == len(train) == 3 * SMALL["num_envs"]
+    group.evaluate_seeds()
+    evals = group.eval_env.base_env.rng.seeds.tolist()
+    assert len(set(evals)) == len(evals) and not set(evals) & set(train)
+    solo = [Trainer(make_config("pp-5x5", "mixture", seed=s, **SMALL), tmp_path / f"s{s}") for s in (0, 1)]
+    streams = [t.env.base_env.rng.seeds.tolist() for t in solo]
+    assert not set(streams[0]) & set(streams[1])
+    n = SMALL["num_envs"]
+    assert train[:n] == streams[0] and train[n : 2 * n] == streams[1]  # block k is seed k's solo envs
+    for t in solo:
+        t.evaluate_seeds()
+    evals = [set(t.eval_env.base_env.rng.seeds.tolist()) for t in solo]
+    assert not evals[0] & evals[1]
+
+
 def test_block_seeding_gives_each_block_its_solo_episodes():
     env = make("fc-5x5", num_envs=6)
     env.set_block_seeds([3, 10])

@@ -269,10 +269,11 @@ def cmd_eval(args) -> int:
     import torch
 
     from mixture.training.evaluation import evaluate, make_policy_env
+    from mixture.training.plot import env_key
     from mixture.training.stats import bootstrap_iqm, iqm
     from mixture.training.trainer import env_overrides, load_run
 
-    means = []
+    means = {}  # (task, algorithm) -> final episode lengths: only runs of one task and method are pooled
     for run_dir in expand_groups(args.run_dirs):
         cfg, policy, state = load_run(run_dir, args.checkpoint)
         torch.set_num_threads(cfg.threads)
@@ -282,12 +283,14 @@ def cmd_eval(args) -> int:
         result = evaluate(policy, env, greedy=args.greedy)
         result.update(run=str(run_dir), checkpoint=args.checkpoint, iteration=state["iteration"],
                       frames=state["frames"])
-        means.append(result["episode_len_mean"])
+        task = env_key({"env": cfg.env, "env_overrides": cfg.env_overrides})
+        means.setdefault((task, cfg.algo), []).append(result["episode_len_mean"])
         print(json.dumps(result))
-    if len(means) > 1:
-        lo, mid, hi = bootstrap_iqm(np.asarray(means)[:, None])
-        print(json.dumps({"runs": len(means), "episode_len_iqm": iqm(means), "bootstrap_mean": float(mid[0]),
-                          "ci95": [float(lo[0]), float(hi[0])]}))
+    for (env, algo), ms in means.items():
+        if len(ms) > 1:
+            lo, mid, hi = bootstrap_iqm(np.asarray(ms)[:, None])
+            print(json.dumps({"env": env, "algo": algo, "runs": len(ms), "episode_len_iqm": iqm(ms),
+                              "bootstrap_mean": float(mid[0]), "ci95": [float(lo[0]), float(hi[0])]}))
     return 0
 
 

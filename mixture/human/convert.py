@@ -300,9 +300,12 @@ def convert_recordings(paths, out: str | os.PathLike | None = None, *, level: st
     for rec in recs:
         try:
             td, info = recording_to_transitions(rec, comm=comm, check=check)
-        except RecordingError as err:
+        except (RecordingError, KeyError, TypeError, ValueError) as err:  # ValueError: the env's InputError
+            if not isinstance(err, RecordingError):
+                err = RecordingError(f"{rec.path}: the replay fails ({type(err).__name__}: {err}); the "
+                                     "recording is inconsistent")
             if strict:
-                raise
+                raise err from None
             skipped.append((str(rec.path), f"inconsistent: {err}"))
             continue
         summaries.append(info)

@@ -16,6 +16,7 @@ rounds of turns per spread in both conditions. The period played is written to e
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from mixture.envs.presets import resolve
@@ -55,8 +56,9 @@ class Level:
         is)."""
         if period_s is None:
             return self
-        if not period_s > 0:
-            raise InputError(f"spread period must be > 0 seconds, got {period_s!r}")
+        if isinstance(period_s, bool) or not isinstance(period_s, (int, float)) or not (
+                math.isfinite(period_s) and period_s > 0):
+            raise InputError(f"spread period must be a finite number of seconds > 0, got {period_s!r}")
         return dataclasses.replace(self, spread_period_s=float(period_s), withcomm_period_s=float(period_s))
 
     def summary(self) -> str:

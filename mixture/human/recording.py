@@ -117,6 +117,39 @@ class Recording:
         return len(self.header["agents"])
 
 
+#: The fields of each record that the replay and the conversion read, with their JSON types.
+REQUIRED_FIELDS = {
+    "header": {"format_version": int, "level": str, "condition": str, "preset": str, "seed": int,
+               "agents": list, "initial_state": dict},
+    "turn": {"turn": int, "agent": int, "action": int, "n_spreads": int, "state": dict},
+    "end": {"outcome": str, "n_spreads": int, "final_state": dict},
+}
+_STATE_FIELDS = ("initial_state", "state", "final_state")
+
+
+def _check_fields(path: Path, no: int, kind: str, obj: dict) -> None:
+    """Refuse a record that lacks a field the replay reads, or holds one of another type."""
+    for name, typ in REQUIRED_FIELDS[kind].items():
+        v = obj.get(name)
+        if v is None or isinstance(v, bool) or not isinstance(v, typ):
+            got = "missing" if name not in obj else f"{v!r}"
+            raise RecordingError(f"{path}: line {no} ({kind} record): field {name!r} must be a JSON "
+                                 f"{typ.__name__}; got {got}")
+        if name in _STATE_FIELDS and not isinstance(v.get("known"), list):
+            raise RecordingError(f"{path}: line {no} ({kind} record): field {name!r} lacks its 'known' "
+                                 f"cells")
+    if kind == "header":
+        from .levels import LEVELS
+
+        if obj["level"] not in LEVELS or obj["condition"] not in ("nocomm", "withcomm"):
+            raise RecordingError(f"{path}: line {no} (header): level {obj['level']!r} / condition "
+                                 f"{obj['condition']!r}; allowed: levels {', '.join(LEVELS)}, conditions "
+                                 f"nocomm, withcomm")
+    if "message" in obj and (isinstance(obj["message"], bool) or not isinstance(obj["message"], int)):
+        raise RecordingError(f"{path}: line {no} (turn record): field 'message' must be an integer; got "
+                             f"{obj['message']!r}")
+
+
 def read_recording(path: str | os.PathLike) -> Recording:
     """Parse a recording. Tolerates a cut last line (the game died while writing it); refuses anything else
     that is malformed (:class:`RecordingError` naming the file and line)."""
@@ -138,13 +171,16 @@ def read_recording(path: str | os.PathLike) -> Recording:
         if rec is None:
             if kind != "header" or obj.get("format") != FORMAT:
                 raise RecordingError(f"{path} is not a {FORMAT} file (first line is not its header)")
-            if int(obj.get("format_version", 0)) > FORMAT_VERSION:
+            _check_fields(path, no, "header", obj)
+            if obj["format_version"] > FORMAT_VERSION:
                 raise RecordingError(f"{path}: format version {obj.get('format_version')} is newer than "
                                      f"this mixture reads ({FORMAT_VERSION})")
             rec = Recording(path, obj)
             continue
         if rec.end is not None:
             raise RecordingError(f"{path}: line {no} follows the end record")
+        if kind in REQUIRED_FIELDS:
+            _check_fields(path, no, kind, obj)
         if kind == "turn":
             if obj.get("turn") != len(rec.turns):
                 raise RecordingError(f"{path}: line {no} is turn {obj.get('turn')}, expected "

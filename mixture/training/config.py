@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 
 from mixture.algorithms import get_algorithm
@@ -158,6 +159,9 @@ def make_config(env: str = "fc-5x5", algo: str = "mixture", **overrides) -> Trai
 
 def fill_defaults(cfg: TrainConfig) -> TrainConfig:
     algo = get_algorithm(cfg.algo)
+    if not isinstance(cfg.env_overrides, dict):
+        raise InputError(f"env_overrides must be a dict of env overrides (see mixture.envs.make); got "
+                         f"{cfg.env_overrides!r}")
     env_cfg = resolve(cfg.env, **cfg.env_overrides)  # validates the preset and overrides
     diff = difficulty_of(cfg.env)
     family = "fc" if env_cfg.family == "simple_fc" else env_cfg.family
@@ -193,7 +197,15 @@ def fill_defaults(cfg: TrainConfig) -> TrainConfig:
 def validate(c: TrainConfig) -> None:
     """Raise ``ValueError`` naming the first bad field and its allowed values."""
     get_algorithm(c.algo)
+    if not isinstance(c.env_overrides, dict):
+        raise InputError(f"env_overrides must be a dict of env overrides (see mixture.envs.make); got "
+                         f"{c.env_overrides!r}")
     resolve(c.env, **c.env_overrides)
+    if isinstance(c.seed, bool) or not isinstance(c.seed, int) or c.seed < 0:
+        raise InputError(f"seed must be a non-negative integer; got {c.seed!r}")
+    for name in ("normalize_reward", "greedy_eval", "comm_memory"):
+        if not isinstance(getattr(c, name), bool):
+            raise InputError(f"{name} must be true or false; got {getattr(c, name)!r}")
     for name, allowed in _CHOICES.items():
         if getattr(c, name) not in allowed:
             raise InputError(f"{name} must be one of {', '.join(allowed)}; got {getattr(c, name)!r}")
@@ -229,7 +241,7 @@ def validate(c: TrainConfig) -> None:
         raise InputError(f"bc_heldout_steps > 0 scores the policy on fresh expert demonstrations of the "
                          f"preset: it needs the generated expert set, not demos={c.demos!r} (leave out "
                          f"--demos, or --bc-heldout-steps 0)")
-    if c.frames is not None and (not isinstance(c.frames, int) or c.frames < 1):
+    if c.frames is not None and (isinstance(c.frames, bool) or not isinstance(c.frames, int) or c.frames < 1):
         raise InputError(f"frames must be a positive integer; got {c.frames!r}")
     if c.frames_per_batch % c.num_envs:
         raise InputError(f"frames_per_batch ({c.frames_per_batch}) must be a multiple of num_envs "
@@ -240,17 +252,17 @@ def validate(c: TrainConfig) -> None:
     for name in ("lr", "discriminator_lr", "bc_coef", "mim_coef", "gamma", "lmbda", "clip_epsilon",
                  "critic_coef", "entropy_coef", "weight_decay", "own_fire_coef"):
         v = getattr(c, name)
-        if not isinstance(v, (int, float)) or v < 0 or v != v:
-            raise InputError(f"{name} must be a non-negative number; got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise InputError(f"{name} must be a non-negative number (finite, not a bool); got {v!r}")
     if not 0 < c.gamma <= 1 or not 0 <= c.lmbda <= 1:
         raise InputError(f"gamma must be in (0, 1] and lmbda in [0, 1]; got {c.gamma}, {c.lmbda}")
-    if c.max_grad_norm is not None and c.max_grad_norm <= 0:
-        raise InputError(f"max_grad_norm must be positive or None; got {c.max_grad_norm!r}")
+    v = c.max_grad_norm
+    if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                          or v <= 0):
+        raise InputError(f"max_grad_norm must be a positive finite number or None; got {v!r}")
     if c.own_fire_coef > 0 and resolve(c.env).family != "fc":
         raise InputError(f"own_fire_coef > 0 predicts the action agents' own burning cell: it needs a "
                          f"FireCommander preset (fc-*), not {c.env!r}")
-    if not isinstance(c.comm_memory, bool):
-        raise InputError(f"comm_memory must be true or false; got {c.comm_memory!r}")
     if c.comm_memory and c.comm == "none":
         raise InputError(f"comm_memory remembers the channel's messages: it needs comm 'attention' or "
                          f"'concat', and {c.algo!r} runs with comm 'none'")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import numbers
 from pathlib import Path
 
 from mixture.training.checkpoint import atomic_write_text
@@ -60,8 +61,9 @@ class MetricsLog:
         self._flush()
 
     def write(self, row: dict) -> None:
-        row = {k: v for k, v in row.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
-               or isinstance(v, bool)}
+        """Append ``row`` (scalars: ints, floats, bools as 0/1, numpy scalars, one-element tensors; None is
+        an empty cell) and rewrite the file."""
+        row = {k: _scalar(k, v) for k, v in row.items() if v is not None}
         self.rows.append(row)
         self._flush()
         backend = self._logger()
@@ -88,6 +90,21 @@ class MetricsLog:
                 self._backend.experiment.finish()
             except Exception:  # noqa: BLE001
                 pass
+
+
+def _scalar(key: str, v) -> int | float:
+    """``v`` as a Python int or float that :func:`read_metrics` reads back."""
+    if isinstance(v, bool):
+        return int(v)
+    if isinstance(v, (int, float)):
+        return v
+    if isinstance(v, numbers.Integral):
+        return int(v)
+    if isinstance(v, numbers.Real):
+        return float(v)
+    if hasattr(v, "numel") and v.numel() == 1:  # a one-element tensor
+        return _scalar(key, v.item())
+    raise TypeError(f"metrics: {key!r} = {v!r} is not a scalar number")
 
 
 def read_metrics(path: str | Path) -> list[dict]:

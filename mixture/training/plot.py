@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from mixture.training.metrics import read_metrics
-from mixture.training.stats import bootstrap_iqm
+from mixture.training.stats import bootstrap_iqm, iqm
 
 #: BC+DC episode lengths of the original (hard-coded in its plot script, docs/original.md#methods).
 BC_DC_REFERENCE = {
@@ -26,9 +26,17 @@ EXPERT_REFERENCE = {
 }
 
 
+def env_key(cfg: dict) -> str:
+    """The task a run's ``config.json`` trained on: its preset, with its env overrides if any
+    (``"fc-5x5 [max_steps=200]"``): runs of different tasks are never pooled as seeds."""
+    over = cfg.get("env_overrides") or {}
+    return cfg["env"] + (f" [{', '.join(f'{k}={v}' for k, v in sorted(over.items()))}]" if over else "")
+
+
 def _curves(run_dirs, labels=None):
-    """``{(env, label): [(frames, episode_len_mean), ...]}``, one entry per run; ``label`` is the run's
-    entry of ``labels`` or, where that is None (or no labels are given), its algorithm."""
+    """``{(env, label): [(frames, episode_len_mean), ...]}``, one entry per run; ``env`` is the run's
+    :func:`env_key`, ``label`` its entry of ``labels`` or, where that is None (or no labels are given), its
+    algorithm."""
     groups = defaultdict(list)
     labels = [None] * len(run_dirs) if labels is None else list(labels)
     if len(labels) != len(run_dirs):
@@ -37,15 +45,27 @@ def _curves(run_dirs, labels=None):
         d = Path(d)
         cfg = json.loads((d / "config.json").read_text())
         rows = [r for r in read_metrics(d / "metrics.csv") if "episode_len_mean" in r]
-        groups[(cfg["env"], label or cfg["algo"])].append(([r["frames"] for r in rows],
+        groups[(env_key(cfg), label or cfg["algo"])].append(([r["frames"] for r in rows],
                                                            [r["episode_len_mean"] for r in rows]))
     return groups
 
 
+def _aligned(runs) -> tuple[np.ndarray, np.ndarray]:
+    """``(frames [T], values [runs, T])`` on the union of the runs' evaluation frames, NaN where a run has
+    no evaluation (a run on another evaluation grid, or shorter)."""
+    frames = np.unique(np.concatenate([np.asarray(f, dtype=float) for f, _ in runs]))
+    values = np.full((len(runs), frames.size), np.nan)
+    for k, (f, v) in enumerate(runs):
+        values[k, np.searchsorted(frames, np.asarray(f, dtype=float))] = v
+    return frames, values
+
+
 def plot_runs(run_dirs, out: str | Path, labels=None) -> Path:
-    """Write a PNG of every run's evaluation curve to ``out``; runs of the same env and label (by default
-    the algorithm; ``labels``: one per run directory, None for the default) are pooled into an IQM line
-    with a 95 % bootstrap band."""
+    """Write a PNG of every run's evaluation curve to ``out``; runs of the same env (and env overrides) and
+    label (by default the algorithm; ``labels``: one per run directory, None for the default) are pooled
+    into an IQM line with a 95 % bootstrap band, on the union of their evaluation frames (a point is the
+    IQM of the runs evaluated there). A method without env frames (BC+DC trains on the demonstrations
+    only) is drawn as a horizontal line at the IQM of its runs' final evaluations."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -58,15 +78,17 @@ def plot_runs(run_dirs, out: str | Path, labels=None) -> Path:
         for (e, algo), runs in sorted(groups.items()):
             if e != env:
                 continue
-            n = min(len(f) for f, _ in runs)
-            frames = np.asarray(runs[0][0][:n], dtype=float)
-            values = np.asarray([v[:n] for _, v in runs], dtype=float)
-            lo, mid, hi = bootstrap_iqm(values)
             label = f"{algo} ({len(runs)} seed{'s' if len(runs) > 1 else ''})"
+            if all(not any(f) for f, _ in runs):  # no env frames: an offline method, its final value
+                ax.axhline(iqm([v[-1] for _, v in runs if v]), ls="-.", lw=1.2, color="tab:brown",
+                           label=f"{label}, final (offline)")
+                continue
+            frames, values = _aligned(runs)
+            lo, mid, hi = bootstrap_iqm(values)
             ax.plot(frames, mid, label=label)
             if len(runs) > 1:
                 ax.fill_between(frames, lo, hi, alpha=0.25)
-        if env in EXPERT_REFERENCE:
+        if env in EXPERT_REFERENCE:  # the preset's own task only (an override changes the task)
             ax.axhline(EXPERT_REFERENCE[env], color="k", ls=":", lw=1, label="expert (Table 3)")
         if env in BC_DC_REFERENCE:
             ax.axhline(BC_DC_REFERENCE[env], color="gray", ls="--", lw=1, label="BC+DC (original)")

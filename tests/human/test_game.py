@@ -173,6 +173,14 @@ def test_levels_match_table_2():
             LEVELS[name].config.teams.values())
 
 
+def test_an_infinite_spread_period_is_refused_before_a_recording_is_opened(tmp_path):
+    for period in (float("inf"), float("nan"), 0.0):
+        with pytest.raises(ValueError, match="spread period must be a finite number of seconds > 0"):
+            FireCommanderGame("easy", "nocomm", seed=1, spread_period_s=period, out_dir=tmp_path,
+                              instructions=False)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError, match="condition"):
         FireCommanderGame("easy", "chat")

@@ -110,3 +110,38 @@ def test_an_existing_output_names_the_flag(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "pass --overwrite to replace it" in err and "overwrite=True" not in err
     assert main(["convert-recordings", str(folder), "--out", str(tmp_path / "ds"), "--overwrite"]) == 0
+
+
+def _damage(src: Path, dst: Path, kind: str, edit) -> Path:
+    """``dst``: ``src`` with ``edit(obj)`` applied to its first record of type ``kind`` (valid JSON still)."""
+    lines = src.read_text().splitlines()
+    for i, line in enumerate(lines):
+        obj = json.loads(line)
+        if obj["type"] == kind:
+            edit(obj)
+            lines[i] = json.dumps(obj)
+            break
+    dst.write_text("\n".join(lines) + "\n")
+    return dst
+
+
+@pytest.mark.parametrize("kind, edit, why", [
+    ("header", lambda o: o.update(format_version="1a"), "field 'format_version' must be a JSON int"),
+    ("header", lambda o: o.pop("level"), "field 'level' must be a JSON str; got missing"),
+    ("header", lambda o: o.update(level="Easy"), "level 'Easy' / condition 'withcomm'; allowed: levels"),
+    ("turn", lambda o: o.pop("state"), "field 'state' must be a JSON dict; got missing"),
+    ("turn", lambda o: o.update(action="5"), "field 'action' must be a JSON int; got '5'"),
+    ("end", lambda o: o["final_state"].pop("known"), "field 'final_state' lacks its 'known' cells"),
+    ("turn", lambda o: o.update(message=99), "the replay fails"),  # out of the 26 messages: the env refuses
+])
+def test_a_damaged_recording_beside_a_good_one_is_skipped_and_named(recorded, tmp_path, kind, edit, why):
+    """Valid JSON with a field missing, of another type or out of range: that file is skipped and reported
+    (``--strict``: raised, naming it), the good one is converted; never a bare KeyError for the batch."""
+    good = Path(recorded.path)
+    bad = _damage(good, tmp_path / "bad.jsonl", kind, edit)
+    td, meta = convert_recordings([good, bad])
+    skipped = {s["file"]: s["why"] for s in meta["human"]["skipped"]}
+    assert list(skipped) == ["bad.jsonl"] and why in skipped["bad.jsonl"]
+    assert [r["file"] for r in meta["human"]["recordings"]] == [good.name]
+    with pytest.raises(RecordingError, match="bad.jsonl"):
+        convert_recordings([good, bad], strict=True)

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -66,6 +67,18 @@ def test_every_algorithm_has_a_config_on_every_difficulty(algo):
     ({"bogus": 1}, "unknown config field 'bogus'"),
     ({"env_overrides": {"n_fire": 2}}, "unknown override 'n_fire'"),
     ({"bc_segment_len": 0}, "bc_segment_len must be a positive integer or None"),
+    # values of the wrong kind, from the Python API or a study file (argparse guards the CLI's flags)
+    ({"lr": float("inf")}, r"lr must be a non-negative number \(finite, not a bool\); got inf"),
+    ({"lr": True}, r"lr must be a non-negative number \(finite, not a bool\); got True"),
+    ({"entropy_coef": float("nan")}, "entropy_coef must be a non-negative number"),
+    ({"max_grad_norm": float("nan")}, "max_grad_norm must be a positive finite number or None"),
+    ({"max_grad_norm": "5"}, "max_grad_norm must be a positive finite number or None; got '5'"),
+    ({"frames": True}, "frames must be a positive integer; got True"),
+    ({"seed": 1.5}, "seed must be a non-negative integer; got 1.5"),
+    ({"seed": "a"}, "seed must be a non-negative integer"),
+    ({"greedy_eval": "no"}, "greedy_eval must be true or false; got 'no'"),
+    ({"normalize_reward": "false"}, "normalize_reward must be true or false"),
+    ({"env_overrides": None}, "env_overrides must be a dict"),
 ])
 def test_config_errors_name_the_field(kw, match):
     args = {"env": "fc-5x5", "algo": "mixture"} | kw
@@ -129,3 +142,87 @@ def test_plot_pools_runs_by_env_and_label(tmp_path):
         labelled_run_dirs([f"={a}"])
     assert main(["plot", f"200k={a}", f"10k={b}", "--out", str(tmp_path / "p.png")]) == 0
     assert (tmp_path / "p.png").stat().st_size > 0
+
+
+def test_plot_aligns_runs_by_frames_parts_env_overrides_and_draws_offline_methods_flat(tmp_path, monkeypatch):
+    """Runs pooled as seeds meet at equal frames (not equal row numbers), keep their tails, a run with env
+    overrides is another task (its own panel), and BC+DC (no env frames) is a horizontal line."""
+    import matplotlib.axes
+
+    from mixture.training.metrics import MetricsLog
+    from mixture.training.plot import plot_runs
+
+    def run(name, frames, values, env="fc-5x5", algo="mixture", **over):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps({"env": env, "algo": algo, "env_overrides": over}))
+        log = MetricsLog(d / "metrics.csv")
+        for i, (f, v) in enumerate(zip(frames, values)):
+            log.write({"iteration": i, "frames": f, "episode_len_mean": v})
+        log.close()
+        return d
+
+    a = run("a", [0, 100, 200, 300], [80.0, 60.0, 50.0, 40.0])
+    b = run("b", [0, 200], [80.0, 30.0])  # another evaluation grid (e.g. --fast), shorter
+    c = run("c", [0, 100], [200.0, 150.0], max_steps=200)
+    d = run("d", [0, 0, 0], [70.0, 60.0, 55.0], algo="bc-dc")
+    lines, hlines = [], []
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot",
+                        lambda self, x, y, label=None, **k: lines.append((list(x), list(y), label)))
+    real = matplotlib.axes.Axes.axhline
+    monkeypatch.setattr(matplotlib.axes.Axes, "axhline",
+                        lambda self, y, *args, label=None, **k: (hlines.append((y, label)),
+                                                                 real(self, y, *args, label=label, **k))[1])
+    plot_runs([a, b, c, d], tmp_path / "p.png")
+    by_label = {label: (x, y) for x, y, label in lines}
+    x, y = by_label["mixture (2 seeds)"]
+    # frame 200: both runs (IQM of 2 = mean of 50 and 30); 100 and 300: run a alone
+    assert x == [0, 100, 200, 300] and y == pytest.approx([80.0, 60.0, 40.0, 40.0])
+    assert by_label["mixture (1 seed)"] == ([0, 100], [200.0, 150.0])  # the max_steps=200 run, apart
+    assert (55.0, "bc-dc (1 seed), final (offline)") in hlines
+
+
+def test_eval_pools_only_runs_of_one_task_and_method(tmp_path, monkeypatch, capsys):
+    """``mixture eval A B C``: one IQM line per (task, algorithm), never one across different tasks."""
+    import types
+
+    import mixture.training.evaluation as evaluation
+    import mixture.training.trainer as trainer
+    from mixture.cli import main
+    from mixture.training.config import make_config
+
+    runs = {"a": (make_config("fc-5x5", "mixture"), 38.0), "b": (make_config("fc-5x5", "mixture"), 36.0),
+            "c": (make_config("pp-5x5", "marl"), 9.0), "d": (make_config("pp-5x5", "marl"), 11.0)}
+    for name in runs:
+        (tmp_path / name).mkdir()
+    policy = types.SimpleNamespace(make_tensordict_primer=lambda: None)
+    monkeypatch.setattr(trainer, "load_run",
+                        lambda d, which: (runs[Path(d).name][0], policy, {"iteration": 1, "frames": 1}))
+    monkeypatch.setattr(evaluation, "make_policy_env", lambda *a, **k: None)
+    results = iter(runs[n][1] for n in runs)
+    monkeypatch.setattr(evaluation, "evaluate", lambda *a, **k: {"episode_len_mean": next(results)})
+    assert main(["eval", *(str(tmp_path / n) for n in runs)]) == 0
+    pooled = [json.loads(line) for line in capsys.readouterr().out.splitlines() if '"runs"' in line]
+    assert [(p["env"], p["algo"], p["runs"], p["episode_len_iqm"]) for p in pooled] == [
+        ("fc-5x5", "mixture", 2, 37.0), ("pp-5x5", "marl", 2, 10.0)]
+
+
+def test_metrics_rows_keep_every_scalar_and_read_back(tmp_path):
+    """A bool (as 0/1), a numpy scalar and a one-element tensor are written and read back as numbers; a
+    non-scalar is refused naming its key; the file gets ordinary permissions (not mkstemp's 0600)."""
+    import os
+
+    import torch
+
+    from mixture.training.metrics import MetricsLog, read_metrics
+
+    log = MetricsLog(tmp_path / "m.csv")
+    log.write({"iteration": 1, "frames": 4096, "best": True, "loss": np.float32(1.5), "t": torch.tensor(2.0),
+               "n": np.int64(3), "missing": None})
+    with pytest.raises(TypeError, match="'note' = 'x' is not a scalar"):
+        log.write({"iteration": 2, "note": "x"})
+    assert read_metrics(tmp_path / "m.csv") == [{"iteration": 1, "frames": 4096, "best": 1.0, "loss": 1.5,
+                                                  "t": 2.0, "n": 3.0}]
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert (tmp_path / "m.csv").stat().st_mode & 0o777 == 0o666 & ~umask

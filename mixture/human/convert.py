@@ -221,6 +221,10 @@ def select_recordings(paths, *, level: str | None = None, condition: str | None 
 
     Returns ``(kept, [(file, why it was skipped)])``. An unreadable file is skipped (``"unreadable: ..."``),
     or, with ``strict``, raises its :class:`RecordingError`."""
+    if level is not None:
+        get_level(level)  # an unknown level is refused with the allowed ones, not matched by nothing
+    if condition is not None and condition not in ("nocomm", "withcomm"):
+        raise InputError(f"unknown condition {condition!r}; allowed: nocomm, withcomm")
     kept, skipped = [], []
     for p in find_recordings(paths):
         try:

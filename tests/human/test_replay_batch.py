@@ -145,3 +145,10 @@ def test_a_damaged_recording_beside_a_good_one_is_skipped_and_named(recorded, tm
     assert [r["file"] for r in meta["human"]["recordings"]] == [good.name]
     with pytest.raises(RecordingError, match="bad.jsonl"):
         convert_recordings([good, bad], strict=True)
+
+
+def test_an_unknown_level_or_condition_is_refused_with_the_allowed_ones(recorded):
+    with pytest.raises(ValueError, match="unknown level 'Easy'; allowed: practice, easy"):
+        convert_recordings([recorded.path], level="Easy")
+    with pytest.raises(ValueError, match="unknown condition 'comm'; allowed: nocomm, withcomm"):
+        convert_recordings([recorded.path], condition="comm")

@@ -71,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--env", default=None, help="preset name (see `mixture envs`); default with --demos: the "
                    "preset the demo set was recorded for (its message channel is always the set's)")
     p.add_argument("--algo", default="mixture", help=f"one of {', '.join(list_algorithms())}")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=None, help="the run's seed (default 0)")
     p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
                    help="train these seeds together in one process (vectorised: one vmapped update for all); "
                    "--out DIR gets DIR/seed_<S>/ per seed and DIR/summary.json with the IQM and 95%% CI")
@@ -169,6 +169,11 @@ def config_from_args(args):
     if args.fast:
         overrides = fast_overrides(args.env, args.algo, overrides)
     seeds = getattr(args, "seeds", None)
+    if seeds and args.seed is not None:
+        raise InputError(f"give --seed S or --seeds S1 S2 ..., not both (got --seed {args.seed} and --seeds "
+                         f"{' '.join(map(str, seeds))})")
+    if args.seed is None:
+        args.seed = 0
     if seeds:
         if len(set(seeds)) != len(seeds):
             raise InputError(f"--seeds must be distinct; got {seeds}")
@@ -273,6 +278,8 @@ def cmd_eval(args) -> int:
     from mixture.training.stats import bootstrap_iqm, iqm
     from mixture.training.trainer import env_overrides, load_run
 
+    if args.episodes < 1:
+        raise InputError(f"--episodes must be a positive integer; got {args.episodes}")
     means = {}  # (task, algorithm) -> final episode lengths: only runs of one task and method are pooled
     for run_dir in expand_groups(args.run_dirs):
         cfg, policy, state = load_run(run_dir, args.checkpoint)

@@ -90,3 +90,11 @@ def test_runs_of_the_same_kind_still_start_and_resume(tmp_path, no_training, cap
         _train(g, "--seeds", "0", "1")
     with pytest.raises(_Started):
         _train(tmp_path / "fresh", "--seeds", "0", "1")
+
+
+def test_seed_and_seeds_together_and_zero_eval_episodes_are_refused(tmp_path, no_training, capsys):
+    assert _train(tmp_path / "x", "--seed", "1", "--seeds", "0", "1") == 2  # --seed was ignored before
+    assert "give --seed S or --seeds S1 S2 ..., not both" in capsys.readouterr().err
+    assert main(["eval", str(tmp_path / "x"), "--episodes", "0"]) == 2
+    assert "--episodes must be a positive integer; got 0" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

@@ -55,7 +55,7 @@ from ._state import (
     spread_fire,
     step_one,
 )
-from .levels import get_level
+from .levels import CONDITIONS, get_level
 from .messages import NULL_MESSAGE
 from .recording import Recording, RecordingError, find_recordings, read_recording
 
@@ -223,8 +223,8 @@ def select_recordings(paths, *, level: str | None = None, condition: str | None 
     or, with ``strict``, raises its :class:`RecordingError`."""
     if level is not None:
         get_level(level)  # an unknown level is refused with the allowed ones, not matched by nothing
-    if condition is not None and condition not in ("nocomm", "withcomm"):
-        raise InputError(f"unknown condition {condition!r}; allowed: nocomm, withcomm")
+    if condition is not None and condition not in CONDITIONS:
+        raise InputError(f"unknown condition {condition!r}; allowed: {', '.join(CONDITIONS)}")
     kept, skipped = [], []
     for p in find_recordings(paths):
         try:

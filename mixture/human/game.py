@@ -36,11 +36,10 @@ from ._state import (
     spread_fire,
     step_one,
 )
-from .levels import Level, get_level
+from .levels import CONDITIONS, Level, get_level
 from .recording import FORMAT, FORMAT_VERSION, RecordingWriter, recording_name
 from .score import Score
 
-CONDITIONS = ("nocomm", "withcomm")
 MOVE_KEYS = {"up": 0, "right": 1, "down": 2, "left": 3}
 ACTION_NAMES = {0: "up", 1: "right", 2: "down", 3: "left", 4: "stay", 5: "extinguish"}
 

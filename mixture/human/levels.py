@@ -22,6 +22,9 @@ from dataclasses import dataclass
 from mixture.envs.presets import resolve
 from mixture.errors import InputError
 
+#: The study's two conditions: without and with the message channel.
+CONDITIONS = ("nocomm", "withcomm")
+
 
 @dataclass(frozen=True)
 class Level:

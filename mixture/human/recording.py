@@ -32,6 +32,8 @@ from pathlib import Path
 
 from mixture.errors import InputError
 
+from .levels import CONDITIONS, LEVELS
+
 FORMAT = "mixture-human-recording"
 FORMAT_VERSION = 1
 SUFFIX = ".jsonl"
@@ -139,12 +141,10 @@ def _check_fields(path: Path, no: int, kind: str, obj: dict) -> None:
             raise RecordingError(f"{path}: line {no} ({kind} record): field {name!r} lacks its 'known' "
                                  f"cells")
     if kind == "header":
-        from .levels import LEVELS
-
-        if obj["level"] not in LEVELS or obj["condition"] not in ("nocomm", "withcomm"):
+        if obj["level"] not in LEVELS or obj["condition"] not in CONDITIONS:
             raise RecordingError(f"{path}: line {no} (header): level {obj['level']!r} / condition "
                                  f"{obj['condition']!r}; allowed: levels {', '.join(LEVELS)}, conditions "
-                                 f"nocomm, withcomm")
+                                 f"{', '.join(CONDITIONS)}")
     if "message" in obj and (isinstance(obj["message"], bool) or not isinstance(obj["message"], int)):
         raise RecordingError(f"{path}: line {no} (turn record): field 'message' must be an integer; got "
                              f"{obj['message']!r}")

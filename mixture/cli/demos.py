@@ -28,22 +28,23 @@ def cmd_demos(args) -> int:
     import torch
 
     from mixture.data import episode_lengths, generate_demos, save_demos
+    from mixture.data.demos import check_demo_target
 
     if args.timesteps < 1:
         raise InputError(f"--timesteps must be >= 1, got {args.timesteps}")
     if args.null_message and not args.comm_size:
         raise InputError("--null-message needs --comm-size")
-    from pathlib import Path
-
-    if Path(args.out).exists() and not args.overwrite:
-        raise InputError(f"{args.out} exists (pass --overwrite to replace it)")
+    try:  # before minutes of generating: the same checks save_demos makes
+        check_demo_target(args.out, overwrite=args.overwrite)
+    except FileExistsError as err:
+        raise InputError(str(err).replace("overwrite=True", "--overwrite")) from None
     td = generate_demos(args.preset, args.timesteps, seed=args.seed, comm_size=args.comm_size,
                         null_message=args.null_message, expert_variant=args.variant,
                         num_envs=args.num_envs, progress=not args.no_progress)
     try:
         path = save_demos(td, args.out, overwrite=args.overwrite)
     except FileExistsError as err:
-        raise InputError(str(err)) from None
+        raise InputError(str(err).replace("overwrite=True", "--overwrite")) from None
     lengths = episode_lengths(td).to(torch.float64)
     std = float(lengths.std(unbiased=False)) if lengths.numel() else 0.0
     print(f"wrote {path}")

@@ -45,6 +45,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 import mixture
+from mixture._files import current_umask
 from mixture.envs.presets import EnvConfig, resolve
 from mixture.errors import InputError
 
@@ -352,6 +353,20 @@ def _write_data(td: TensorDictBase, data_dir: Path) -> None:
     td.memmap(data_dir, copy_existing=True)
 
 
+def check_demo_target(path: str | os.PathLike, *, overwrite: bool = False) -> None:
+    """Raise ``FileExistsError`` if :func:`save_demos` would refuse to write a demo set to ``path``.
+
+    Refused: an existing ``path`` without ``overwrite``, and, with it, an existing file or non-empty
+    directory that is not a mixture demo set (no ``mixture_demos.json``). Callers that spend minutes
+    generating a set check here first."""
+    path = Path(path)
+    if path.exists():
+        if not overwrite:
+            raise FileExistsError(f"{path} exists (pass overwrite=True to replace it)")
+        if not (path / META_FILE).is_file() and (not path.is_dir() or any(path.iterdir())):
+            raise FileExistsError(f"{path} exists and is not a mixture demo set; refusing to replace it")
+
+
 def save_demos(td: TensorDictBase, path: str | os.PathLike, *, meta: dict | None = None,
                overwrite: bool = False) -> Path:
     """Write a demo set to the directory ``path`` atomically; returns ``path``.
@@ -370,15 +385,11 @@ def save_demos(td: TensorDictBase, path: str | os.PathLike, *, meta: dict | None
         if field not in meta:
             raise InputError(f"save_demos: metadata field {field!r} missing (pass meta=, or save a TensorDict"
                              " from generate_demos / load_demos)")
-    if path.exists():
-        if not overwrite:
-            raise FileExistsError(f"{path} exists (pass overwrite=True to replace it)")
-        if not (path / META_FILE).is_file() and (not path.is_dir() or any(path.iterdir())):
-            raise FileExistsError(f"{path} exists and is not a mixture demo set; refusing to replace it")
+    check_demo_target(path, overwrite=overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
     try:
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a dataset gets ordinary permissions
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes it 0700; a dataset gets ordinary permissions
         _write_data(td, tmp / DATA_DIR)
         n = int(td.shape[0])
         lf = lengths.to(torch.float64)
@@ -404,12 +415,6 @@ def save_demos(td: TensorDictBase, path: str | os.PathLike, *, meta: dict | None
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return path
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 def _commit(tmp: Path, path: Path, overwrite: bool) -> None:
@@ -517,7 +522,8 @@ def check_compatible(meta: dict, td: TensorDictBase | None, env, *, ignore=(), w
     Compares the preset family and every env-config field (``teams``, ``map_size``, ``vision``,
     ``n_targets``, ``max_steps``, ``fire_propagation_period``, ``comm_size``, ``null_message``,
     ``own_cell_fire``) minus ``ignore``, and the observation layout: ``(g, "observation")`` width against
-    ``cfg.obs_dim(g)`` and the env's observation spec.
+    ``cfg.obs_dim(g)`` and the env's observation spec. ``own_cell_fire_label`` is not compared: it adds
+    a training label to the env's output, not to what a policy observes, and a demo set need not carry it.
     """
     cfg, env_obj = _env_config(env)
     if cfg is None:

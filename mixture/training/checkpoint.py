@@ -8,11 +8,7 @@ from pathlib import Path
 
 import torch
 
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
+from mixture._files import current_umask
 
 
 def atomic_save(obj, path: str | os.PathLike) -> None:
@@ -21,7 +17,7 @@ def atomic_save(obj, path: str | os.PathLike) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600; a run's files get ordinary permissions
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes it 0600: ordinary permissions
         with os.fdopen(fd, "wb") as f:
             torch.save(obj, f)
             f.flush()
@@ -44,7 +40,7 @@ def atomic_write_text(text: str, path: str | os.PathLike) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600; a run's files get ordinary permissions
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes it 0600: ordinary permissions
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()

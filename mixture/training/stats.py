@@ -45,15 +45,25 @@ def iqm_ci(values, n_boot: int = N_BOOT, alpha: float = 0.95, seed: int = 42) ->
 def iqm_diff_ci(a, b, n_boot: int = N_BOOT, alpha: float = 0.95,
                 seed: int = 42) -> tuple[float, float, float]:
     """``(d, lo, hi)`` for ``d = IQM(a) - IQM(b)``, two independent samples each resampled with replacement
-    (percentile bootstrap). The interval excluding 0 is the test the claims of a study read."""
+    (percentile bootstrap). The interval excluding 0 is the test the claims of a study read. A sample of one
+    value (or all equal) stays fixed under resampling: the interval is then the other sample's, shifted."""
     x = np.asarray(a, dtype=float).ravel()
     y = np.asarray(b, dtype=float).ravel()
     x, y = x[~np.isnan(x)], y[~np.isnan(y)]
     if x.size == 0 or y.size == 0:
         return (float("nan"),) * 3
     point = float(sps.trim_mean(x, 0.25) - sps.trim_mean(y, 0.25))
-    if (x.size == 1 or np.all(x == x[0])) and (y.size == 1 or np.all(y == y[0])):
+    x_fixed, y_fixed = bool(np.all(x == x[0])), bool(np.all(y == y[0]))
+    if x_fixed and y_fixed:
         return point, point, point
+    # A sample of one value (or all equal) resamples to itself: only the other one varies (scipy's
+    # bootstrap refuses a one-value sample).
+    if x_fixed:
+        _, lo, hi = iqm_ci(y, n_boot, alpha, seed)
+        return point, float(x[0] - hi), float(x[0] - lo)
+    if y_fixed:
+        _, lo, hi = iqm_ci(x, n_boot, alpha, seed)
+        return point, float(lo - y[0]), float(hi - y[0])
 
     def diff(u, v, axis=-1):
         return _iqm_axis(u, axis) - _iqm_axis(v, axis)

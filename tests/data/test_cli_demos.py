@@ -33,3 +33,21 @@ def test_cli_demos_refuses_existing_out(tmp_path, capsys):
     assert "exists" in capsys.readouterr().err
     assert main(["demos", "pp-9x9", "--timesteps", "50", "--out", str(tmp_path / "x")]) == 2
     assert "unknown preset" in capsys.readouterr().err
+
+
+def test_cli_demos_refuses_a_non_demo_out_before_generating(tmp_path, capsys, monkeypatch):
+    """--overwrite onto a directory that is not a demo set is refused before minutes of generating."""
+    import mixture.data as data
+
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    calls = []
+    monkeypatch.setattr(data, "generate_demos", lambda *a, **k: calls.append(a))
+    assert main(["demos", "pp-5x5", "--timesteps", "50", "--out", str(out), "--overwrite",
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "not a mixture demo set" in err and calls == []
+    assert (out / "notes.txt").read_text() == "mine"
+    assert main(["demos", "pp-5x5", "--timesteps", "50", "--out", str(out), "--no-progress"]) == 2
+    assert "pass --overwrite to replace it" in capsys.readouterr().err and calls == []

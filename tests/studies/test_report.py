@@ -51,6 +51,13 @@ def test_iqm_ci_of_three_seeds_is_their_mean_within_min_and_max():
     assert iqm_ci([5.0]) == (5.0, 5.0, 5.0)
 
 
+def test_iqm_diff_ci_with_one_value_on_a_side_shifts_the_other_sides_interval():
+    # One value resamples to itself; the other side's 95 % interval is [10, 40] (above), so d = 20 - 70/3 has
+    # the interval [20 - 40, 20 - 10], and with the sides swapped [10 - 5, 40 - 5].
+    assert iqm_diff_ci([20.0], [10.0, 20.0, 40.0]) == pytest.approx((20 - 70 / 3, -20.0, 10.0))
+    assert iqm_diff_ci([10.0, 20.0, 40.0], [5.0, 5.0]) == pytest.approx((70 / 3 - 5, 5.0, 35.0))
+
+
 def test_bootstrap_matches_the_exact_bootstrap_distribution():
     # n = 4: all 4^4 resamples are equally likely; their IQMs' quantiles are the exact percentile interval.
     x = np.array([1.0, 2.0, 4.0, 8.0])

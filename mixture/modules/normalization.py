@@ -6,13 +6,17 @@ Per agent, a discounted sum ``G <- gamma * G + r_t`` runs over the concatenated 
 (Welford, combined batch-wise over the ``num_envs`` parallel streams), and every reward is divided by
 ``std(G) + eps`` with the std as of that step (including the current step). No mean subtraction, no
 clipping. Differences from the original: the statistics are pooled over the parallel envs of the batch
-(one env stream in the original), and the std is taken as 1 until two samples have been seen (the
-original returned the first reward there, flipping its sign — docs/original.md#reward-normalisation).
+(one env stream in the original), and the std is taken as 1 for the first time step (the original
+returned the first reward there, flipping its sign — docs/original.md#reward-normalisation). "Two samples"
+means two *time steps*, not two envs: at the first step every env's ``G`` is its first reward, nearly equal
+across envs (the same step penalty, an untrained discriminator's ``log D``), and their spread alone would
+divide that step's rewards by ~0 (an env penalty of -0.05 became -5e6 in the first update before this rule).
 
 Keys read / written (in place): ``(*prefix, g, "reward")`` ``[*E, T, n_g, 1]`` with time the last batch
 dim (``time_batch=True``, a collected batch) or ``[*E, n_g, 1]`` as one step (``time_batch=False``).
 State: ``G`` per parallel stream (re-created if the number of
-streams changes) and ``count / mean / m2`` per agent, all in ``state_dict``.
+streams changes), ``count / mean / m2`` per agent and the number of time steps seen, all in ``state_dict``
+(``load_state_dict`` adopts the saved number of streams).
 """
 
 from __future__ import annotations
@@ -52,13 +56,28 @@ class RewardNormalizer(TensorDictModuleBase):
             self.register_buffer(f"mean_{g}", torch.zeros(n, 1, dtype=torch.float64))
             self.register_buffer(f"m2_{g}", torch.zeros(n, 1, dtype=torch.float64))
             self.register_buffer(f"ret_{g}", torch.zeros(0, n, 1, dtype=torch.float64))
+            self.register_buffer(f"steps_{g}", torch.zeros((), dtype=torch.int64))
         self.in_keys = [(*self.prefix, g, reward_key) for g in self.spec.groups]
         self.out_keys = list(self.in_keys)
 
     def std(self, g: str) -> torch.Tensor:
-        """Current running std of the discounted sum, ``[n_g, 1]`` (1 before two samples)."""
+        """Current running std of the discounted sum, ``[n_g, 1]`` (1 before two time steps)."""
         count, m2 = getattr(self, f"count_{g}"), getattr(self, f"m2_{g}")
-        return torch.where(count >= 2, (m2 / count.clamp_min(1)).sqrt(), torch.ones_like(m2))
+        if int(getattr(self, f"steps_{g}")) < 2:
+            return torch.ones_like(m2)
+        return (m2 / count.clamp_min(1)).sqrt()
+
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys,
+                              unexpected_keys, error_msgs):
+        for g in self.spec.groups:
+            ret = state_dict.get(f"{prefix}ret_{g}")
+            if ret is not None:  # G is sized by the number of streams, known once data has flowed
+                self._buffers[f"ret_{g}"] = torch.empty_like(ret, dtype=torch.float64)
+            key, count = f"{prefix}steps_{g}", state_dict.get(f"{prefix}count_{g}")
+            if key not in state_dict and count is not None:  # saved before the counter existed
+                state_dict[key] = torch.tensor(2 if bool((count > 0).any()) else 0)
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys,
+                                      unexpected_keys, error_msgs)
 
     @torch.no_grad()
     def forward(self, td: TensorDictBase) -> TensorDictBase:
@@ -80,6 +99,7 @@ class RewardNormalizer(TensorDictModuleBase):
             if ret.shape[0] != E:
                 ret = torch.zeros(E, n, 1, dtype=torch.float64, device=x.device)
             count, mean, m2 = (getattr(self, f"{s}_{g}").clone() for s in ("count", "mean", "m2"))
+            t_seen = int(getattr(self, f"steps_{g}"))
             out = torch.empty_like(x)
             for t in range(T):
                 ret = self.gamma * ret + x[t]
@@ -90,9 +110,11 @@ class RewardNormalizer(TensorDictModuleBase):
                 mean = mean + delta * E / tot
                 m2 = m2 + b_m2 + delta**2 * count * E / tot
                 count = tot
-                std = torch.where(count >= 2, (m2 / count).sqrt(), torch.ones_like(m2))
+                t_seen += 1
+                std = (m2 / count).sqrt() if t_seen >= 2 else torch.ones_like(m2)
                 out[t] = x[t] / (std + self.eps)
             setattr(self, f"ret_{g}", ret)
+            getattr(self, f"steps_{g}").fill_(t_seen)
             getattr(self, f"count_{g}").copy_(count)
             getattr(self, f"mean_{g}").copy_(mean)
             getattr(self, f"m2_{g}").copy_(m2)

@@ -753,9 +753,8 @@ class Trainer:
             if self.disc_optim is not None:
                 self.disc_optim.load_state_dict(stack_optimizer_states([m["disc_optim"] for m in members]))
         for k, m in enumerate(members):
-            if self.normalizers[k] is not None:  # its running buffers are sized lazily: adopt the saved ones
-                for name, value in m["normalizer"].items():
-                    self.normalizers[k]._buffers[name] = value.clone()
+            if self.normalizers[k] is not None:
+                self.normalizers[k].load_state_dict(m["normalizer"])
             if self.demos is not None:
                 if self.disc_samplers[k] is not None:
                     self.disc_samplers[k].load_state_dict(m["samplers"]["disc"])

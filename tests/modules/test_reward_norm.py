@@ -61,8 +61,8 @@ def test_state_carries_over_between_calls_and_agents_are_separate():
 
 
 def test_statistics_pool_every_parallel_env():
-    """The std at step t is the population std of the discounted sums G of *all* envs up to t (a second
-    formula: keep every G and call ``statistics.pstdev``), not of one env's stream."""
+    """The std at step t >= 1 is the population std of the discounted sums G of *all* envs up to t (a second
+    formula: keep every G and call ``statistics.pstdev``), not of one env's stream; 1 at the first step."""
     import statistics
 
     spec = make_spec("pp-5x5", n_predator=1)
@@ -77,7 +77,38 @@ def test_statistics_pool_every_parallel_env():
         for e in range(E):
             g[e] = 0.9 * g[e] + r[e, t, 0, 0].item()
         seen += g
-        std = statistics.pstdev(seen)
+        std = statistics.pstdev(seen) if t >= 1 else 1.0
         for e in range(E):
             expected[e, t] = r[e, t, 0, 0].item() / (std + 1e-8)
     torch.testing.assert_close(out[..., 0, 0], expected)
+
+
+def test_first_step_of_many_envs_with_one_reward_is_not_divided_by_zero():
+    """At the first step every env's G is its first reward: 8 envs paying the same -0.05 step penalty have a
+    spread of 0 there. The std is 1 at that step (as for one stream), then the pooled std of both steps: by
+    hand, G_0 = -0.05 and G_1 = 0.9 * -0.05 - 0.05 = -0.095 in every env, so std = (0.095 - 0.05) / 2."""
+    spec = make_spec("pp-5x5", n_predator=1)
+    r = torch.full((8, 3, 1, 1), -0.05)
+    out = RewardNormalizer(spec, gamma=0.9)(_td(spec, {"predator": r}))["next", "predator", "reward"]
+    torch.testing.assert_close(out[:, 0, 0, 0], torch.full((8,), -0.05 / (1 + 1e-8)))
+    torch.testing.assert_close(out[:, 1, 0, 0], torch.full((8,), -0.05 / (0.0225 + 1e-8)))
+
+
+def test_state_dict_loads_into_a_fresh_normaliser_and_continues_the_same_way():
+    spec = make_spec("fc-5x5")
+    gen = torch.Generator().manual_seed(2)
+    r = {g: torch.randn(4, 6, n, 1, generator=gen) for g, n in spec.teams.items()}
+    first = {g: x[:, :3] for g, x in r.items()}
+    rest = {g: x[:, 3:] for g, x in r.items()}
+    trained = RewardNormalizer(spec)
+    trained(_td(spec, first))
+    fresh = RewardNormalizer(spec)
+    fresh.load_state_dict(trained.state_dict())
+    a, b = trained(_td(spec, rest)), fresh(_td(spec, rest))
+    for g in spec.groups:
+        torch.testing.assert_close(a["next", g, "reward"], b["next", g, "reward"])
+    # a state saved before the time-step counter existed (it had seen data) resumes with the std in use
+    old = {k: v for k, v in trained.state_dict().items() if not k.startswith("steps_")}
+    again = RewardNormalizer(spec)
+    again.load_state_dict(old)
+    assert all(int(getattr(again, f"steps_{g}")) >= 2 for g in spec.groups)

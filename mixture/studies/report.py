@@ -6,14 +6,18 @@ says how many seeds each cell has. The final value of a run is its last evaluati
 (``summary.json``'s ``episode_len_mean``: steps to finish, lower is better).
 
 Verdicts (``d`` = the other arm's IQM minus the claimed arm's, its 95 % percentile-bootstrap CI from
-:func:`mixture.training.stats.iqm_diff_ci`; a positive ``d`` means the claimed arm is better):
+:func:`mixture.training.stats.iqm_diff_ci`; a positive ``d`` means the claimed arm is better). A comparison
+is past a bound only when the CI is *and* Welch's one-sided t-test (:func:`mixture.training.stats.welch_p`,
+p < 0.025) agrees: with 2-3 seeds an arm the bootstrap alone is far too narrow.
 
-* **beats-all**: holds when every CI lies above 0, fails when any lies below 0, otherwise inconclusive.
-* **competitive** (margin ``m``): holds when every CI's lower end is above ``-m x`` the other arm's IQM (at
-  most ``m`` worse, with 95 % confidence), fails when any CI's upper end is below it, else inconclusive.
+* **beats-all**: holds when every comparison is above 0, fails when any is below 0, otherwise inconclusive.
+* **competitive** (margin ``m``): holds when every comparison is above ``-m x`` the other arm's IQM (at most
+  ``m`` worse), fails when any is below it, else inconclusive.
 * **sample-efficiency**: per seed, the frames at which its curve first reaches the level ``1.1 x`` the claimed
   arm's final IQM (a run that never does counts its whole budget, so a baseline that never gets there is
-  slower); ``d`` is on those frames, judged as beats-all.
+  slower), read on the evaluations every compared run has (arms evaluated on grids of different spacing,
+  e.g. a ``--profile fast`` arm beside paper-profile ones, are compared on the coarser grid); ``d`` is on
+  those frames, judged as beats-all.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from mixture.studies.registry import Claim, Study, study_from_dict
 from mixture.studies.runner import check_same_run, run_done, total_iterations, trial_config, trial_profile
 from mixture.training.metrics import read_metrics
 from mixture.training.plot import BC_DC_REFERENCE, EXPERT_REFERENCE
-from mixture.training.stats import bootstrap_iqm, iqm, iqm_ci, iqm_diff_ci
+from mixture.training.stats import bootstrap_iqm, iqm, iqm_ci, iqm_diff_ci, welch_p
 
 #: Fig. 6's layout: rows (difficulties) x columns (families).
 FIG6_ROWS = ("easy", "medium", "hard")
@@ -114,10 +118,31 @@ def load_recorded(out: Path) -> list[Study]:
 
 
 # ---------------------------------------------------------------------------------------------- verdicts
-def frames_to_level(run: RunResult, level: float) -> float:
-    """Frames at the first evaluation at or below ``level`` (the run's last frames if none is)."""
-    hit = np.flatnonzero(run.values <= level)
-    return float(run.frames[hit[0]]) if hit.size else float(run.frames[-1])
+def frames_to_level(run: RunResult, level: float, grid: np.ndarray | None = None) -> float:
+    """Frames at the first evaluation at or below ``level`` (the run's last frames if none is), reading only
+    the evaluations at ``grid``'s frames when given (the frames every compared run was evaluated at)."""
+    frames, values = run.frames, run.values
+    if grid is not None:
+        keep = np.isin(frames, grid)
+        frames, values = frames[keep], values[keep]
+    hit = np.flatnonzero(values <= level)
+    return float(frames[hit[0]]) if hit.size else float(run.frames[-1])
+
+
+def common_grid(runs: list[RunResult]) -> np.ndarray:
+    """The frames at which every run of ``runs`` was evaluated (their evaluation grids' intersection)."""
+    grid = runs[0].frames
+    for r in runs[1:]:
+        grid = np.intersect1d(grid, r.frames)
+    return grid
+
+
+def _verdict(lo: float, hi: float, p: tuple[float, float], bound: float) -> str:
+    if lo > bound and p[0] < 0.025:
+        return "holds"
+    if hi < bound and p[1] < 0.025:
+        return "fails"
+    return "inconclusive"
 
 
 def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
@@ -137,11 +162,14 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
             continue
         if claim.kind == "sample-efficiency":
             level = LEVEL_FACTOR * iqm([r.final for r in mine])
-            a = [frames_to_level(r, level) for r in theirs]
-            b = [frames_to_level(r, level) for r in mine]
+            grid = common_grid(mine + theirs)
+            a = [frames_to_level(r, level, grid) for r in theirs]
+            b = [frames_to_level(r, level, grid) for r in mine]
             d, lo, hi = iqm_diff_ci(a, b)
             unit = "frames"
             what = f"frames to reach {level:.2f}: {iqm(b):,.0f} vs {iqm(a):,.0f}"
+            if len(grid) < max(len(r.frames) for r in mine + theirs):
+                what += f" (on the {len(grid)} evaluations all compared runs have)"
             fmt = "{:+,.0f}"
         else:
             a = [r.final for r in theirs]
@@ -150,18 +178,17 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
             unit = "steps"
             what = f"final {iqm(b):.2f} vs {iqm(a):.2f}"
             fmt = "{:+.2f}"
-        if claim.kind == "competitive":
-            bound = -claim.margin * iqm(a)
-            v = "holds" if lo > bound else "fails" if hi < bound else "inconclusive"
-        else:
-            v = "holds" if lo > 0 else "fails" if hi < 0 else "inconclusive"
+        bound = -claim.margin * iqm(a) if claim.kind == "competitive" else 0.0
+        p = welch_p(a, b, bound)
+        v = _verdict(lo, hi, p, bound)
         verdicts.append(v)
         note = ""
         cap = _cap(preset)
         if min(iqm([r.final for r in rs]) for rs in (mine, theirs)) >= CAP_FRACTION * cap:
             note = f" (neither learned: both within {1 - CAP_FRACTION:.0%} of the {cap}-step cap)"
-        details.append(f"{other}: {what}, d = {fmt.format(d)} {unit} [{fmt.format(lo)}, {fmt.format(hi)}] -> "
-                       f"{v}{note}")
+        welch = f"Welch p {min(p):.3f}" if np.isfinite(min(p)) else "Welch p n/a"
+        details.append(f"{other}: {what}, d = {fmt.format(d)} {unit} [{fmt.format(lo)}, {fmt.format(hi)}], "
+                       f"{welch} -> {v}{note}")
     if not verdicts:
         return {"verdict": "not applicable", "details": details}
     if "missing" in verdicts:

@@ -8,6 +8,8 @@ is the same every time it is made from the same runs.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy import stats as sps
 
@@ -71,6 +73,31 @@ def iqm_diff_ci(a, b, n_boot: int = N_BOOT, alpha: float = 0.95,
     res = sps.bootstrap((x, y), diff, n_resamples=n_boot, confidence_level=alpha, method="percentile",
                         rng=np.random.default_rng(seed), vectorized=True, paired=False)
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def welch_p(a, b, bound: float = 0.0) -> tuple[float, float]:
+    """One-sided Welch t-test p-values ``(p_above, p_below)`` for ``mean(a) - mean(b)`` against ``bound``
+    (``scipy.stats.ttest_ind(a - bound, b, equal_var=False)``, ``alternative="greater"`` / ``"less"``).
+
+    The check a study's verdicts add to the bootstrap CI: with 2-3 seeds an arm the percentile bootstrap is
+    far too narrow (any complete separation of 2 vs 2 seeds puts its 95 % CI off 0: in simulation, two arms
+    with no difference read "holds" 15 % of the time at 2 seeds, 9 % at 3, against 2.5 %); Welch's interval
+    widens with the few degrees of freedom. Both samples without spread: the difference is taken as exact
+    (``(0, 1)`` above ``bound``, ``(1, 0)`` below, ``(1, 1)`` on it). Fewer than 2 values on a side: NaN.
+    """
+    x = np.asarray(a, dtype=float).ravel()
+    y = np.asarray(b, dtype=float).ravel()
+    x, y = x[~np.isnan(x)] - bound, y[~np.isnan(y)]
+    if x.size < 2 or y.size < 2:
+        return float("nan"), float("nan")
+    if np.all(x == x[0]) and np.all(y == y[0]):
+        diff = float(x[0] - y[0])
+        return (0.0, 1.0) if diff > 0 else (1.0, 0.0) if diff < 0 else (1.0, 1.0)
+    with warnings.catch_warnings():  # one side without spread: scipy warns of precision loss, the test holds
+        warnings.simplefilter("ignore", RuntimeWarning)
+        above = sps.ttest_ind(x, y, equal_var=False, alternative="greater").pvalue
+        below = sps.ttest_ind(x, y, equal_var=False, alternative="less").pvalue
+    return float(above), float(below)
 
 
 def bootstrap_iqm(runs, n_boot: int = N_BOOT, alpha: float = 0.95, seed: int = 42):

@@ -13,7 +13,7 @@ from mixture.errors import InputError
 from mixture.studies import Arm, Claim, Study, plan, select, trial_config
 from mixture.studies.report import report
 from mixture.training.checkpoint import atomic_save
-from mixture.training.stats import bootstrap_iqm, iqm_ci, iqm_diff_ci
+from mixture.training.stats import bootstrap_iqm, iqm_ci, iqm_diff_ci, welch_p
 
 FRAMES = [0, 1000, 2000, 3000]
 
@@ -73,6 +73,46 @@ def test_bootstrap_matches_the_exact_bootstrap_distribution():
     assert mid_c == pytest.approx(x + 0.5) and lo_c == pytest.approx(x) and hi_c == pytest.approx(x + 1.0)
 
 
+def test_welch_p_by_hand_and_two_seeds_barely_apart_are_not_a_verdict(tmp_path):
+    # a = [3, 5], b = [0, 0, 0]: mean difference 4, se = sqrt(2 / 2) = 1 (b has no spread), t = 4 on
+    # 1 degree of freedom (Welch-Satterthwaite: all of the variance is a's): p = 1/2 - atan(4)/pi.
+    import math
+
+    above, below = welch_p([3.0, 5.0], [0.0, 0.0, 0.0])
+    assert above == pytest.approx(0.5 - math.atan(4.0) / math.pi) and below == pytest.approx(1 - above)
+    assert welch_p([3.0, 5.0], [0.0, 0.0, 0.0], bound=4.0) == pytest.approx((0.5, 0.5))
+    assert welch_p([2.0, 2.0], [1.0, 1.0]) == (0.0, 1.0) and math.isnan(welch_p([1.0], [0.0, 2.0])[0])
+    # Two seeds an arm, completely separated by a hair: the percentile bootstrap's 95 % CI of d is
+    # [min(a) - max(b), max(a) - min(b)] = [0.01, 0.03], off 0; Welch (se = sqrt(2 x 0.00005 / 2), t = 2 sqrt(2)
+    # on 2 dof, p = 1/2 - t / (2 sqrt(t^2 + 2)) = 1/2 - 1/sqrt(5) = 0.053) keeps it inconclusive.
+    claims = (Claim("beats-all", "ours", ("base",), text="ours beats base"),)
+    study = _study(claims)
+    for seed, (o, b) in enumerate([(10.0, 10.02), (10.01, 10.03)]):
+        fake_run(tmp_path, study, "fc-5x5", "ours", seed, [40.0, o])
+        fake_run(tmp_path, study, "fc-5x5", "base", seed, [40.0, b])
+    (claim,) = report(tmp_path, tmp_path / "rep", [study])["claims"]
+    assert claim["verdict"] == "inconclusive", claim["details"]
+    assert "[+0.01, +0.03]" in claim["details"][0] and "Welch p 0.053" in claim["details"][0]
+
+
+def test_sample_efficiency_reads_arms_on_the_grid_they_share(tmp_path):
+    """An arm evaluated every 3 iterations (a --fast arm) beside one evaluated every iteration, both learning
+    the same way: compared on the coarse grid they tie, where each arm's own grid would make the first
+    one slower by 2,000 frames."""
+    claims = (Claim("sample-efficiency", "ours", ("base",), text="ours faster"),)
+    study = _study(claims)
+    curve = [40.0, 12.0, 11.0, 11.0]  # at FRAMES = 0, 1000, 2000, 3000
+    for seed in range(3):
+        fake_run(tmp_path, study, "fc-5x5", "base", seed, curve)
+        d = fake_run(tmp_path, study, "fc-5x5", "ours", seed, curve)
+        rows = (d / "metrics.csv").read_text().splitlines()
+        (d / "metrics.csv").write_text("\n".join([rows[0], rows[1], rows[4]]) + "\n")  # 0 and 3000 frames
+    (claim,) = report(tmp_path, tmp_path / "rep", [study])["claims"]
+    # level 1.1 x 11 = 12.1: base reaches it at 1000 on its own grid, at 3000 on the shared one, as ours
+    assert claim["verdict"] == "inconclusive", claim["details"]
+    assert "3,000 vs 3,000" in claim["details"][0] and "on the 2 evaluations" in claim["details"][0]
+
+
 def test_report_tables_and_verdicts(tmp_path):
     claims = (Claim("beats-all", "ours", ("base",), text="ours beats base"),
               Claim("beats-all", "base", ("ours",), text="base beats ours"),
@@ -93,8 +133,10 @@ def test_report_tables_and_verdicts(tmp_path):
                         # twin - ours = 10.6 - 11.0, its CI inside [10.5 - 12, 10.7 - 10] = [-1.5, 0.7]:
                         # it contains 0
                         "ours beats twin": "inconclusive",
-                        # ours - twin >= 10.0 - 10.7 = -0.7 on every resample, above -10 % x 11.0 = -1.1
-                        "twin competitive": "holds",
+                        # ours - twin >= 10.0 - 10.7 = -0.7 on every resample, above -10 % x 11.0 = -1.1:
+                        # the bootstrap alone would say holds; Welch's t = (0.4 + 1.1) / sqrt(1/3 + 0.01/3)
+                        # = 2.585 on 2.04 degrees of freedom gives p = 0.061 > 0.025: not shown with 3 seeds
+                        "twin competitive": "inconclusive",
                         # every seed: 2000 vs 3000 frames to reach 1.1 x ours' final 11.0 = 12.1
                         "ours faster": "holds"}
     md = (tmp_path / "rep" / "report.md").read_text()
@@ -289,12 +331,13 @@ def test_sample_efficiency_does_not_compare_an_offline_method(tmp_path):
                           Claim("beats-all", "ours", ("bcdc",))))
     for seed in range(2):
         fake_run(tmp_path, study, "fc-5x5", "ours", seed, [40.0, 20.0, 12.0, 10.0])
-        fake_run(tmp_path, study, "fc-5x5", "bcdc", seed, [40.0, 20.0, 15.0, 14.0 + seed])
+        fake_run(tmp_path, study, "fc-5x5", "bcdc", seed, [40.0, 20.0, 15.0, 14.0 + seed / 10])
     res = report(tmp_path, tmp_path / "rep", [study])
     by_kind = {c["kind"]: c for c in res["claims"]}
     assert by_kind["sample-efficiency"]["verdict"] == "not applicable"
     assert "offline method" in by_kind["sample-efficiency"]["details"][0]
-    assert by_kind["beats-all"]["verdict"] == "holds"  # 10.0 vs 14.5: final values compare as usual
+    # 10.0 vs 14.05: final values compare as usual (Welch: t = 4.05 / 0.05 on 1 dof, p = 0.004)
+    assert by_kind["beats-all"]["verdict"] == "holds"
 
 
 def test_sample_efficiency_is_judged_without_waiting_for_an_offline_arm(tmp_path):

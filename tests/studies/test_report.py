@@ -83,8 +83,8 @@ def test_welch_p_by_hand_and_two_seeds_barely_apart_are_not_a_verdict(tmp_path):
     assert welch_p([3.0, 5.0], [0.0, 0.0, 0.0], bound=4.0) == pytest.approx((0.5, 0.5))
     assert welch_p([2.0, 2.0], [1.0, 1.0]) == (0.0, 1.0) and math.isnan(welch_p([1.0], [0.0, 2.0])[0])
     # Two seeds an arm, completely separated by a hair: the percentile bootstrap's 95 % CI of d is
-    # [min(a) - max(b), max(a) - min(b)] = [0.01, 0.03], off 0; Welch (se = sqrt(2 x 0.00005 / 2), t = 2 sqrt(2)
-    # on 2 dof, p = 1/2 - t / (2 sqrt(t^2 + 2)) = 1/2 - 1/sqrt(5) = 0.053) keeps it inconclusive.
+    # [min(a) - max(b), max(a) - min(b)] = [0.01, 0.03], off 0; Welch (se = sqrt(2 x 0.00005 / 2),
+    # t = 2 sqrt(2) on 2 dof, p = 1/2 - t / (2 sqrt(t^2 + 2)) = 1/2 - 1/sqrt(5) = 0.053): inconclusive.
     claims = (Claim("beats-all", "ours", ("base",), text="ours beats base"),)
     study = _study(claims)
     for seed, (o, b) in enumerate([(10.0, 10.02), (10.01, 10.03)]):

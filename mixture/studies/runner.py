@@ -351,20 +351,47 @@ def _add_wall_time(t: Trial, seconds: float) -> None:
     atomic_write_text(json.dumps({"seeds": t.seeds, "wall_s": before + seconds}), t.record)
 
 
+def _lock_run_dirs(t: Trial, dirs: list[Path]) -> tuple[list, str | None]:
+    """Non-blocking exclusive locks on ``dir/.train.lock`` of every run directory ``t`` writes, in order:
+    ``(open lock files, None)``, or ``([], why)`` when another process holds one (a solo task and a group
+    task, or two groups, that cover the same seed lock different task logs but the same run directory)."""
+    import fcntl
+
+    held = []
+    for d in dirs:
+        d.mkdir(parents=True, exist_ok=True)
+        f = open(d / ".train.lock", "a")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            for h in held:
+                h.close()
+            return [], f"another process is training {d} (its .train.lock is held)"
+        held.append(f)
+    return held, None
+
+
 def execute_trial(trial: dict) -> dict:
-    """Train one task (in a Ray worker, or in-process): output to the task's log, an exclusive lock on it
-    (two processes never train the same runs), every exception caught and returned as a failure."""
+    """Train one task (in a Ray worker, or in-process): output to the task's log, exclusive locks on it and
+    on every run directory it writes (two processes never train the same runs), every exception caught and
+    returned as a failure. Runs that another process finished after the plan was made are not retrained:
+    the task trains the rest of its seeds (``"skipped"`` lists the others), or nothing."""
     import fcntl
 
     t = Trial(**{**trial, "out": Path(trial["out"])})
     t.out.mkdir(parents=True, exist_ok=True)
     start = time.time()
+    run_dirs = {s: (t.out / f"seed_{s}" if t.group else t.out) for s in t.seeds}
     with open(t.log, "a") as log:
         try:
             fcntl.flock(log, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             return {"status": "failed", "trial": t.name, "log": str(t.log), "seeds": t.seeds,
                     "error": f"another process is training {t.name} (its log {t.log} is locked)"}
+        locks, busy = _lock_run_dirs(t, [run_dirs[s] for s in sorted(t.seeds)])
+        if busy:
+            return {"status": "failed", "trial": t.name, "log": str(t.log), "seeds": t.seeds, "error": busy}
         with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
             try:
                 import torch
@@ -373,23 +400,39 @@ def execute_trial(trial: dict) -> dict:
                 from mixture.training.trainer import Trainer
 
                 cfg = TrainConfig(**t.config)
-                torch.set_num_threads(cfg.threads)
-                print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {t.name} (pid {os.getpid()}, "
-                      f"{'resume' if t.resume else 'start'})", flush=True)
-                trainer = Trainer(cfg, t.out, seeds=t.seeds if t.group else None,
-                                  log=lambda *a: print(*a, flush=True))
-                try:
-                    summary = trainer.run(resume=t.resume or not t.group)
-                finally:
-                    _add_wall_time(t, time.time() - start)
-                print(f"--- done in {time.time() - start:.0f} s", flush=True)
+                skipped = [s for s in t.seeds if run_done(cfg, run_dirs[s])]
+                seeds = [s for s in t.seeds if s not in skipped]
+                if skipped:
+                    print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {t.name}: seed(s) "
+                          f"{', '.join(map(str, skipped))} finished meanwhile (another process): "
+                          "not retrained", flush=True)
+                if skipped and seeds and t.group and t.resume:
+                    raise InputError(f"{t.name}: an interrupted group with finished members "
+                                     f"({', '.join(map(str, skipped))}); resume its other seeds by hand")
+                if seeds:
+                    torch.set_num_threads(cfg.threads)
+                    group = t.group and len(seeds) > 1
+                    out = t.out if group or not t.group else run_dirs[seeds[0]]
+                    print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {t.name} (pid {os.getpid()}, "
+                          f"{'resume' if t.resume else 'start'})", flush=True)
+                    trainer = Trainer(dataclasses.replace(cfg, seed=seeds[0]), out,
+                                      seeds=seeds if group else None, log=lambda *a: print(*a, flush=True))
+                    try:
+                        trainer.run(resume=t.resume or not group)
+                    finally:
+                        _add_wall_time(t, time.time() - start)
+                    print(f"--- done in {time.time() - start:.0f} s", flush=True)
+                values = [float(json.loads((run_dirs[s] / "summary.json").read_text())["episode_len_mean"])
+                          for s in t.seeds]
             except BaseException as err:  # noqa: BLE001 (a failed run is reported, never raised)
                 traceback.print_exc(file=log)
                 log.flush()
                 return {"status": "failed", "trial": t.name, "log": str(t.log), "seeds": t.seeds,
                         "error": f"{type(err).__name__}: {err}"}
-    values = summary["episode_len_mean"] if t.group else [summary["episode_len_mean"]]
-    return {"status": "done", "trial": t.name, "log": str(t.log), "seeds": t.seeds,
+            finally:
+                for f in locks:
+                    f.close()
+    return {"status": "done", "trial": t.name, "log": str(t.log), "seeds": t.seeds, "skipped": skipped,
             "episode_len_mean": values, "wall_s": time.time() - start}
 
 
@@ -569,8 +612,11 @@ def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = No
 
                     v = r["episode_len_mean"]
                     vals = ", ".join(f"{x:.2f}" for x in v)
+                    skipped = r.get("skipped") or []
                     log(f"{head} done {t.name}: episode_len {vals}"
-                        + (f" (IQM {iqm(v):.2f})" if len(v) > 1 else "") + f" in {_fmt_time(r['wall_s'])}")
+                        + (f" (IQM {iqm(v):.2f})" if len(v) > 1 else "") + f" in {_fmt_time(r['wall_s'])}"
+                        + (f" (seed {', '.join(map(str, skipped))} was finished meanwhile by another "
+                           "process, not retrained)" if skipped else ""))
                     result["done"].append(r)
                     keep()
                 else:

@@ -66,7 +66,7 @@ class RunResult:
     final: float
     success: float
     train_time_s: float
-    grouped: bool  # trained in a group of seeds (which shares one train_time_s)
+    group: tuple[int, ...] = ()  # the seeds of the group it trained in (they share one train_time_s)
 
 
 def _float(v) -> float:
@@ -104,8 +104,18 @@ def collect(study: Study, out: Path,
                     preset, arm.name, seed, np.asarray([r["frames"] for r in rows], dtype=float),
                     np.asarray([r["episode_len_mean"] for r in rows], dtype=float),
                     float(summary["episode_len_mean"]), _float(summary.get("success_rate")),
-                    _float(summary.get("train_time_s")), (out / preset / arm.name / "summary.json").exists()))
+                    _float(summary.get("train_time_s")), _group_of(out / preset / arm.name, seed)))
     return runs
+
+
+def _group_of(arm_dir: Path, seed: int) -> tuple[int, ...]:
+    """The seeds of the group ``seed`` trained in (``ARM/summary.json``'s ``seeds``), ``()`` if it ran alone
+    (an arm directory can hold both: a solo seed 0 and a group of seeds 1 and 2)."""
+    try:
+        seeds = json.loads((arm_dir / "summary.json").read_text()).get("seeds", [])
+    except (OSError, ValueError):
+        return ()
+    return tuple(int(s) for s in seeds) if seed in seeds else ()
 
 
 def load_recorded(out: Path) -> list[Study]:
@@ -269,11 +279,15 @@ def plot_study(studies: list[Study], runs: dict, out: Path, name: str) -> Path:
 
 # ---------------------------------------------------------------------------------------------- the report
 def compute_hours(runs: dict) -> float:
-    """Training hours of the runs: each solo run's ``train_time_s``, and a group's once."""
+    """Training hours of the runs: each solo run's ``train_time_s``, and each group's once."""
     total = 0.0
     for rs in runs.values():
-        total += sum(r.train_time_s for r in rs if not r.grouped)
-        total += max((r.train_time_s for r in rs if r.grouped), default=0.0)
+        total += sum(r.train_time_s for r in rs if not r.group)
+        groups: dict[tuple[int, ...], float] = {}
+        for r in rs:
+            if r.group:
+                groups[r.group] = max(groups.get(r.group, 0.0), r.train_time_s)
+        total += sum(groups.values())
     return total / 3600
 
 

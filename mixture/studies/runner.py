@@ -465,12 +465,28 @@ def _budget(frames: int | None) -> str:
 def check_budget(study: Study, out: Path) -> None:
     """Refuse ``study`` where ``OUT/studies/<name>.json`` records it on other presets at another budget: a
     record holds one ``frames`` for all its presets (the report judges every run by it), so running a second
-    preset at another ``--frames`` would hide the first preset's runs from the report."""
+    preset at another ``--frames`` would hide the first preset's runs from the report. Likewise a preset
+    recorded at another profile, with runs under ``out``: the record would flip to this run's profile and the
+    report would leave the earlier seeds out."""
     path = out / "studies" / f"{study.name}.json"
     try:
         old = json.loads(path.read_text())
     except (OSError, ValueError):
         return
+    recorded = old.get("profiles", {})
+    for preset in study.presets:  # a preset holds one profile, as a directory holds one budget
+        was = recorded.get(preset, old.get("profile", "paper"))
+        if preset not in old.get("presets", []) or was == study.profile_of(preset):
+            continue
+        ran = sorted(str(d.parent.relative_to(out)) for a in study.arms
+                     for d in (out / preset / a.name).glob("seed_*/summary.json"))
+        if ran:
+            listed = ", ".join(ran[:3]) + (", ..." if len(ran) > 3 else "")
+            raise InputError(f"{path} records study {study.name} on {preset} at the {was} profile, and "
+                             f"{out} holds runs of it ({listed}); this run asks for the "
+                             f"{study.profile_of(preset)} profile there. A preset of a study directory holds "
+                             f"one profile (the report reads every seed at it): run "
+                             f"`--presets {preset} --profile {was}`, or choose another --out")
     others = [p for p in old.get("presets", []) if p not in study.presets]
     if others and old.get("frames") != study.frames:
         want = "" if old.get("frames") is None else f" --frames {old['frames']}"
@@ -552,9 +568,15 @@ def run_study(study: Study, out: str | os.PathLike, *, parallel: int | None = No
     result = {"done": [], "failed": [], "skipped": len(p.done)}
 
     def keep() -> None:
-        if archive is not None:
+        if archive is None:
+            return
+        try:  # a refused archive is reported; it never stops the driver (and Ray's running tasks with it)
             n = len(copy_records(out, archive)["runs"])
-            log(f"  archived {n} finished runs' records to {archive}")
+        except (InputError, OSError) as err:
+            log(f"  NOT archived to {archive}: {err}")
+            result.setdefault("archive_errors", []).append(str(err))
+            return
+        log(f"  archived {n} finished runs' records to {archive}")
 
     if not todo:
         keep()

@@ -107,3 +107,26 @@ def test_a_study_run_one_preset_at_a_time_records_each_claim_on_every_preset_it_
     data = json.loads(path.read_text())
     assert data["claims"] == json.loads(json.dumps(full.to_dict()))["claims"]
     assert data["presets"] == list(full.presets)
+
+
+def test_a_refused_archive_is_reported_and_does_not_stop_the_driver(tmp_path, monkeypatch):
+    """Archiving a finished task's records can be refused (a run of another configuration in the archive):
+    the driver says so and goes on (an exception there ended it, and Ray's running tasks with it)."""
+    import sys
+
+    archive_mod = sys.modules["mixture.studies.archive"]  # (mixture.studies.archive is also the function)
+    study, src = _original(tmp_path)
+    ours = select(study, arms=["ours"])
+    calls = []
+
+    def refusing(src_dir, dest_dir):  # keeping the records in the archive is refused
+        calls.append(dest_dir)
+        raise InputError("kept/fc-5x5/ours/seed_0 holds a run of another configuration: lr 0.5")
+
+    monkeypatch.setattr(archive_mod, "archive", refusing)
+    lines = []
+    result = run_study(ours, src, archive=tmp_path / "kept", log=lines.append)
+    why = "kept/fc-5x5/ours/seed_0 holds a run of another configuration: lr 0.5"
+    assert result["archive_errors"] == [why]
+    assert calls == [tmp_path / "kept"]
+    assert any(line.startswith(f"  NOT archived to {tmp_path / 'kept'}: ") for line in lines)

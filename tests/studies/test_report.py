@@ -214,6 +214,27 @@ def test_a_study_directory_holds_one_budget(tmp_path):
     assert json.loads(path.read_text())["frames"] == 40960
 
 
+def test_a_preset_with_runs_holds_one_profile(tmp_path):
+    """Adding seeds to a preset at another --profile than its finished seeds ran at is refused before the
+    record flips (the report would then leave the earlier seeds out, and archiving them would fail)."""
+    from mixture.studies.runner import record_study
+
+    study = _study(presets=("fc-5x5",))
+    paper = select(study, profile="paper")
+    path = record_study(paper, tmp_path)
+    fast_seed_2 = select(study, seeds=[2], profile="fast")
+    record_study(fast_seed_2, tmp_path)  # no runs there yet: switching the profile is allowed
+    record_study(paper, tmp_path)
+    fake_run(tmp_path, paper, "fc-5x5", "ours", 0, [40, 30, 20, 10.0])
+    before = path.read_text()
+    with pytest.raises(InputError, match=r"on fc-5x5 at the paper profile, and .* holds runs of it "
+                                         r"\(fc-5x5/ours/seed_0\); this run asks for the fast profile .*"
+                                         r"`--presets fc-5x5 --profile paper`"):
+        record_study(fast_seed_2, tmp_path)
+    assert path.read_text() == before
+    record_study(select(study, seeds=[2], profile="paper"), tmp_path)  # the same profile: recorded
+
+
 def test_a_study_run_at_two_profiles_on_two_presets_is_recorded_and_reported_as_both(tmp_path):
     """fig9 at ``fast`` on the 5x5 presets and at ``paper`` on fc-10x10 (where fig6-medium's paper run of
     the same arm lives): the record keeps each preset's profile, and the report counts both presets' runs."""
@@ -246,12 +267,11 @@ def test_a_study_run_at_two_profiles_on_two_presets_is_recorded_and_reported_as_
         plan(select(dataclasses.replace(study, overrides={**study.overrides, "lr": 0.5}), presets=["pp-5x5"],
                     profile="paper"), tmp_path)
     assert "another configuration" in str(err.value) and "profile" not in str(err.value)
-    # run again at fast on both presets, the record's pp-5x5 becomes fast: its paper runs are left out
-    record_study(select(study, profile="fast"), tmp_path)
+    # recording both presets at fast is refused: pp-5x5's paper runs would be left out of the report
+    with pytest.raises(InputError, match="on pp-5x5 at the paper profile"):
+        record_study(select(study, profile="fast"), tmp_path)
     data = json.loads((tmp_path / "studies" / "synthetic.json").read_text())
-    assert (data["profile"], data["profiles"]) == ("fast", {})
-    res = report(tmp_path, tmp_path / "rep", plots=False)
-    assert len(res["left_out"]["synthetic"]) == 2 and ("pp-5x5", "ours") not in res["tables"]["synthetic"]
+    assert (data["profile"], data["profiles"]) == ("fast", {"pp-5x5": "paper"})
 
 
 def test_plan_skips_done_runs_resumes_interrupted_ones_and_groups_fresh_seeds(tmp_path):
@@ -376,3 +396,18 @@ def test_report_of_recorded_studies_keeps_to_the_selected_presets_arms_and_seeds
     assert "--presets: no study recorded" in capsys.readouterr().err
     assert main(["study", "show", "fig7", "--frames", "0"]) == 2  # 0 frames is refused, not "the default"
     assert "frames must be a positive integer" in capsys.readouterr().err
+
+
+def test_compute_hours_counts_a_solo_seed_beside_a_group_in_one_arm_directory(tmp_path):
+    from mixture.studies.report import collect, compute_hours
+
+    study = _study()
+    fake_run(tmp_path, study, "fc-5x5", "ours", 0, [40, 30, 20, 10.0])  # solo: 60 s
+    for seed in (1, 2):  # a group of seeds 1 and 2: 120 s for both, counted once
+        d = fake_run(tmp_path, study, "fc-5x5", "ours", seed, [40, 30, 20, 10.0])
+        summary = json.loads((d / "summary.json").read_text())
+        (d / "summary.json").write_text(json.dumps({**summary, "train_time_s": 120.0}))
+    (tmp_path / "fc-5x5" / "ours" / "summary.json").write_text(json.dumps({"seeds": [1, 2]}))
+    runs = collect(study, tmp_path)
+    assert [r.group for r in runs[("fc-5x5", "ours")]] == [(), (1, 2), (1, 2)]
+    assert compute_hours(runs) == pytest.approx((60 + 120) / 3600)

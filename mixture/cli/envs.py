@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_envs(args) -> int:
     from mixture.envs import list_presets, resolve
 
-    kw = {"comm_size": args.comm_size} if args.comm_size else {}
+    kw = {} if args.comm_size is None else {"comm_size": args.comm_size}  # 0 is refused by resolve
     print(f"{'preset':<18} {'family':<10} {'grid':>5} {'fov':>4} {'targets':>7} {'max':>4}  groups "
           "(name x agents: obs dim / actions)")
     for name in list_presets():

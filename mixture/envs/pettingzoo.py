@@ -123,18 +123,18 @@ class GridParallelEnv(ParallelEnv):
         td = self._td
         M = self.env.comm_size
         for g, names in self.env.group_map.items():
-            acts = [actions[a] for a in names]
             if self.joint_action:
-                joint = torch.tensor([[int(a) for a in acts]])
+                joint = torch.tensor([[self._index_of(a, actions[a]) for a in names]])
                 if joint.min() < 0 or joint.max() >= self.env.config.n_actions(g) * M:
                     raise InputError(f"joint actions of group {g!r} must be in [0, "
                                      f"{self.env.config.n_actions(g) * M - 1}], got {joint[0].tolist()}")
                 td[g, "action"], td[g, "message"] = joint // M, joint % M
             elif M:
-                td[g, "action"] = torch.tensor([[int(a["action"]) for a in acts]])
-                td[g, "message"] = torch.tensor([[int(a["message"]) for a in acts]])
+                pairs = [self._pair_of(a, actions[a]) for a in names]
+                td[g, "action"] = torch.tensor([[p[0] for p in pairs]])
+                td[g, "message"] = torch.tensor([[p[1] for p in pairs]])
             else:
-                td[g, "action"] = torch.tensor([[int(a) for a in acts]])
+                td[g, "action"] = torch.tensor([[self._index_of(a, actions[a]) for a in names]])
         nxt = self.env.step(td)["next"]
         obs = self._obs(nxt)
         rew, term, trunc = {}, {}, {}
@@ -148,6 +148,24 @@ class GridParallelEnv(ParallelEnv):
         if terminated or truncated:
             self.agents = []
         return obs, rew, term, trunc, infos
+
+    def _index_of(self, agent: str, value, field: str = "action") -> int:
+        """``value`` as an action index: a Python or numpy integer (or a 0-d integer array), never a float
+        or a bool (which ``int()`` would silently cut), else ``InputError`` naming the agent and its space."""
+        if isinstance(value, np.ndarray) and value.ndim == 0:
+            value = value[()]
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            raise InputError(f"{field} of agent {agent!r} must be an integer index (its action space: "
+                             f"{self.action_space(agent)}), got {value!r} ({type(value).__name__})")
+        return int(value)
+
+    def _pair_of(self, agent: str, value) -> tuple[int, int]:
+        """A message view's action ``{"action": int, "message": int}`` as its two indices."""
+        if not isinstance(value, dict) or set(value) != {"action", "message"}:
+            raise InputError(f"action of agent {agent!r} must be a dict {{'action': int, 'message': int}} "
+                             f"(its action space: {self.action_space(agent)}; joint_action=True takes one "
+                             f"index instead), got {value!r}")
+        return self._index_of(agent, value["action"]), self._index_of(agent, value["message"], "message")
 
     def state(self) -> np.ndarray:
         return self.env.global_state()[0].numpy()

@@ -72,7 +72,33 @@ def make_expert(env, *, variant: str = "original", seed: int | None = None) -> E
         raise InputError(f"unknown expert variant {variant!r}; allowed: {', '.join(VARIANTS)}")
     cfg = _config_of(env)
     core, name = build_core(cfg, variant, np.random.default_rng(seed))
-    return ExpertPolicy(cfg, core, name, variant)
+    return ExpertPolicy(cfg, core, name, variant, joint_groups=_joint_groups(env, cfg))
+
+
+def _joint_groups(env, cfg: EnvConfig) -> tuple[str, ...]:
+    """The groups whose message ``env`` folds into the action (``JointMessageAction``): their
+    ``(g, "action")`` has ``n_actions * comm_size`` values and no ``(g, "message")`` beside it. Any other
+    action size than the env's own is refused (the expert's moves would be read as something else)."""
+    spec = getattr(env, "full_action_spec", None)
+    if spec is None or isinstance(env, (str, EnvConfig)):
+        return ()
+    folded = []
+    for g in cfg.groups:
+        try:
+            n = spec[g, "action"].n
+            has_message = "message" in spec[g].keys()
+        except (KeyError, AttributeError):
+            continue
+        if n == cfg.n_actions(g):
+            continue
+        if cfg.comm_size and not has_message and n == cfg.n_actions(g) * cfg.comm_size:
+            folded.append(g)
+            continue
+        raise InputError(f"make_expert: group {g!r} has {n} actions in this env; the expert writes "
+                         f"{cfg.n_actions(g)} moves"
+                         + (f" (or {cfg.n_actions(g) * cfg.comm_size} joint move-message indices under "
+                            "JointMessageAction)" if cfg.comm_size else ""))
+    return tuple(folded)
 
 
 __all__ = ["make_expert", "ExpertPolicy", "PredatorExpert", "FireExpert", "explore_actions", "VARIANTS"]

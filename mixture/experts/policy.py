@@ -27,20 +27,24 @@ class ExpertPolicy(TensorDictModuleBase):
     With a comm-enabled env (``cfg.comm_size``) the expert does not communicate: it also writes
     ``(g, "message")`` = the env's "no message" convention (index ``comm_size - 1`` = null with
     ``null_message``, else 0), so that it can run in such envs; demonstration messages come from the K-means
-    heuristic applied to a dataset afterwards (docs/original.md#k-means-messages).
+    heuristic applied to a dataset afterwards (docs/original.md#k-means-messages). In an env whose
+    ``JointMessageAction`` folds a group's message into its action (``joint_groups``), that group's
+    ``(g, "action")`` is the joint index ``move * comm_size + silent message`` and no message is written.
     """
 
-    def __init__(self, config: EnvConfig, core, name: str, variant: str):
+    def __init__(self, config: EnvConfig, core, name: str, variant: str, *,
+                 joint_groups: tuple[str, ...] = ()):
         super().__init__()
         self.config = config
         self.core = core
         self.name = name
         self.variant = variant
         self.groups = tuple(config.groups)
+        self.joint_groups = tuple(joint_groups)
         self.in_keys = [(g, "observation") for g in self.groups] + ["is_init", "episode_len"]
         self.out_keys = [(g, "action") for g in self.groups]
         if config.comm_size:
-            self.out_keys += [(g, "message") for g in self.groups]
+            self.out_keys += [(g, "message") for g in self.groups if g not in self.joint_groups]
             self.silent_message = config.comm_size - 1 if config.null_message else 0
 
     def _episode_start(self, td: TensorDictBase, batch: int) -> np.ndarray:
@@ -70,15 +74,19 @@ class ExpertPolicy(TensorDictModuleBase):
                 vision = env_obs[..., 2:].reshape(batch, n, channels, side, side)
         actions = self.core.act(positions, vision, self._episode_start(td, batch))
         for g in self.groups:
-            a = torch.as_tensor(actions[g], dtype=torch.int64, device=device)
-            td.set((g, "action"), a.reshape(*lead, cfg.teams[g]))
+            a = torch.as_tensor(actions[g], dtype=torch.int64, device=device).reshape(*lead, cfg.teams[g])
+            if g in self.joint_groups:  # JointMessageAction: one index for the move and the (silent) message
+                td.set((g, "action"), a * cfg.comm_size + self.silent_message)
+                continue
+            td.set((g, "action"), a)
             if cfg.comm_size:
                 td.set((g, "message"), torch.full((*lead, cfg.teams[g]), self.silent_message,
                                                   dtype=torch.int64, device=device))
         return td
 
     def extra_repr(self) -> str:
-        return f"expert={self.name!r}, variant={self.variant!r}, groups={self.groups}"
+        joint = f", joint_groups={self.joint_groups}" if self.joint_groups else ""
+        return f"expert={self.name!r}, variant={self.variant!r}, groups={self.groups}{joint}"
 
 
 def build_core(config: EnvConfig, variant: str, rng: np.random.Generator):

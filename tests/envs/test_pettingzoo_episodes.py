@@ -44,3 +44,27 @@ def test_pettingzoo_steps_like_the_native_env_over_whole_episodes(preset, kw):
                 break
         else:
             pytest.fail("the episode outlived max_steps")
+
+def test_pettingzoo_view_refuses_float_bool_and_misshapen_actions():
+    """The native env refuses float / bool actions naming the key; the view used to cut them with int()."""
+    from mixture.envs import pettingzoo as mpz
+    from mixture.errors import InputError
+
+    p = mpz.parallel_env("pp-5x5", seed=0)
+    p.reset()
+    for bad in (1.7, True, "1"):
+        with pytest.raises(InputError, match=r"action of agent 'predator_0' must be an integer index"):
+            p.step({a: bad for a in p.agents})
+    p.step({a: np.int64(1) for a in p.agents})  # numpy integers (what Discrete.sample gives) are fine
+    p.step({a: np.array(2) for a in p.agents})
+    c = mpz.parallel_env("pp-5x5", seed=0, comm_size=26)
+    c.reset()
+    dict_form = r"must be a dict \{'action': int, 'message': int\}.*joint_action=True"
+    with pytest.raises(InputError, match=dict_form):
+        c.step({a: 1 for a in c.agents})
+    with pytest.raises(InputError, match=r"message of agent 'predator_0' must be an integer index"):
+        c.step({a: {"action": 1, "message": 0.5} for a in c.agents})
+    j = mpz.parallel_env("pp-5x5", seed=0, comm_size=26, joint_action=True)
+    j.reset()
+    with pytest.raises(InputError, match=r"action of agent 'predator_0' must be an integer index"):
+        j.step({a: {"action": 1, "message": 0} for a in j.agents})

@@ -65,3 +65,10 @@ def test_cli_envs_and_rollout(capsys):
     assert out.count("episode ") == 3 and "mean_steps=" in out
     assert main(["rollout", "nope"]) == 2
     assert "unknown preset 'nope'" in capsys.readouterr().err
+
+
+def test_cli_envs_refuses_comm_size_zero(capsys):
+    """``--comm-size 0`` was read as "not given" and printed the sizes without messages."""
+    assert main(["envs", "--comm-size", "0"]) == 2
+    assert "comm_size" in capsys.readouterr().err
+    assert main(["envs", "--comm-size", "26"]) == 0

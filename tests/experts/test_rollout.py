@@ -76,3 +76,35 @@ def test_expert_ignores_the_global_state():
 def test_simple_fire_commander_preset():
     lengths, won = episode_lengths("fc-human-easy", 40, seed=0, return_won=True)
     assert won.mean() >= 0.9
+
+
+@pytest.mark.parametrize("preset", ["pp-5x5", "fc-5x5"])
+def test_expert_under_joint_message_action_plays_as_in_the_plain_comm_env(preset):
+    """Under JointMessageAction a group's action is ``move * comm_size + message``: the expert writes its
+    moves that way (with the silent message), so the team plays exactly the episodes of the plain comm env."""
+    from mixture.envs import JointMessageAction
+
+    M = 26
+    plain = make(preset, num_envs=16, seed=3, comm_size=M)
+    folded = TransformedEnv(make(preset, num_envs=16, seed=3, comm_size=M), JointMessageAction())
+    a = plain.rollout(25, make_expert(plain, seed=0), break_when_any_done=False)
+    b = folded.rollout(25, make_expert(folded, seed=0), break_when_any_done=False)
+    for g in plain.config.groups:
+        assert "message" not in b[g].keys()
+        torch.testing.assert_close(b[g, "action"] // M, a[g, "action"])
+        assert (b[g, "action"] % M == 0).all()  # 0: the "no message" of an env without a null message
+    torch.testing.assert_close(b["next", "done"], a["next", "done"])
+    assert a["next", "won"].sum() > 0
+
+
+def test_expert_refuses_an_env_whose_action_size_it_does_not_know():
+    from torchrl.data import Categorical, Composite
+
+    from mixture.errors import InputError
+
+    class Wrapped:  # an env whose predator action has 7 values (neither 5 moves nor 5 x 26 joint indices)
+        config = make("pp-5x5").config
+        full_action_spec = Composite({"predator": Composite({"action": Categorical(7, shape=(3,))})})
+
+    with pytest.raises(InputError, match=r"group 'predator' has 7 actions in this env; the expert writes 5"):
+        make_expert(Wrapped())

@@ -249,6 +249,16 @@ def validate(c: TrainConfig) -> None:
     if (c.frames_per_batch // c.num_envs) % c.segment_len:
         raise InputError(f"frames_per_batch / num_envs ({c.frames_per_batch // c.num_envs}) must be a "
                          f"multiple of segment_len ({c.segment_len})")
+    algo = get_algorithm(c.algo)
+    if algo.ppo and c.frames_per_batch // c.segment_len < c.segments_per_minibatch:
+        raise InputError(f"segments_per_minibatch ({c.segments_per_minibatch}) is more than the "
+                         f"{c.frames_per_batch // c.segment_len} segments of a batch (frames_per_batch "
+                         f"{c.frames_per_batch} / segment_len {c.segment_len}): no PPO step would run; raise "
+                         f"--frames-per-batch or lower --segments-per-minibatch")
+    if algo.ppo and algo.reward == "gail" and c.frames_per_batch < c.discriminator_batch:
+        raise InputError(f"discriminator_batch ({c.discriminator_batch}) is more than frames_per_batch "
+                         f"({c.frames_per_batch}): no discriminator step would run; raise --frames-per-batch "
+                         f"or lower --discriminator-batch")
     for name in ("lr", "discriminator_lr", "bc_coef", "mim_coef", "gamma", "lmbda", "clip_epsilon",
                  "critic_coef", "entropy_coef", "weight_decay", "own_fire_coef"):
         v = getattr(c, name)

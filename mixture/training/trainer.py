@@ -772,14 +772,16 @@ class Trainer:
         return self.out / "checkpoints" / ("last.pt" if self.S == 1 else "group.pt")
 
     def save_checkpoint(self, best=False) -> None:
-        """``last.pt`` (and ``best.pt`` where ``best``: a bool, or one per seed) of every seed; a group's
-        ``group.pt`` is written last, so a run killed while saving resumes from the previous one."""
+        """``last.pt`` (and ``best.pt`` where ``best``: a bool, or one per seed) of every seed. What
+        ``--resume`` reads is written last (a solo run's ``last.pt`` after its ``best.pt``, a group's
+        ``group.pt`` after every member's files), so a run killed while saving resumes from the previous
+        checkpoint and redoes the iteration, its ``best.pt`` included."""
         bests = [best] * self.S if isinstance(best, bool) else list(best)
         if self.S == 1:
             state = self.state_dict()
-            atomic_save(state, self.checkpoint_path)
             if bests[0]:
                 atomic_save(state, self.out / "checkpoints" / "best.pt")
+            atomic_save(state, self.checkpoint_path)
             return
         for k, d in enumerate(self.dirs):
             member = self.member_state_dict(k)
@@ -821,7 +823,8 @@ class Trainer:
                 self.timings["policy"] += elapsed
                 self.save_checkpoint()  # long pretraining (50 epochs in fig9) resumes from its last epoch
                 t0 = time.perf_counter()
-            rows.update(self.pretrain_stats)
+            # under their own names: the online BC term's loss_bc of this iteration would overwrite them
+            rows.update({f"pretrain_{name}": v for name, v in self.pretrain_stats.items()})
             if self.pretrain_evals is None:  # what pretraining alone gives, on iteration 0's episodes
                 self.pretrain_evals = self.evaluate_seeds()
                 t0 = time.perf_counter()

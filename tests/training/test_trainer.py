@@ -94,7 +94,11 @@ def test_a_run_killed_during_bc_pretraining_resumes_from_its_last_epoch(tmp_path
     resumed.run(resume=True)
     assert len(epochs) == 1  # only the epoch the kill interrupted
     assert _metrics(tmp_path / "killed") == _metrics(tmp_path / "full")
-    assert "loss_bc" in _metrics(tmp_path / "killed")[1]  # the last pretraining epoch's loss, logged once
+    # the last pretraining epoch's loss, logged once under its own name (row 1's loss_bc is the online term's)
+    row = _metrics(tmp_path / "killed")[1]
+    pretrained = torch.load(tmp_path / "full" / "checkpoints" / "last.pt", weights_only=False)["bc_pretrain"]
+    assert row["pretrain_loss_bc"] == pytest.approx(pretrained["stats"]["loss_bc"], rel=1e-6)
+    assert row["pretrain_loss_bc"] != pytest.approx(row["loss_bc"])
     full = torch.load(tmp_path / "full" / "checkpoints" / "last.pt", weights_only=False)["loss"]
     again = torch.load(tmp_path / "killed" / "checkpoints" / "last.pt", weights_only=False)["loss"]
     for name, value in full.items():
@@ -202,6 +206,11 @@ def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypat
     (["train", "--env", "fc-5x5", "--lr", "-1"], "lr must be a non-negative number"),
     (["train", "--env", "fc-5x5", "--num-envs", "0"], "num_envs must be a positive integer"),
     (["train", "--env", "fc-5x5", "--ppo-epochs", "0"], "ppo_epochs must be a positive integer"),
+    # 128 frames = 16 segments of 8 < fc-10x10's 32-segment minibatch: no PPO step would ever run
+    (["train", "--env", "fc-10x10", "--num-envs", "8", "--frames-per-batch", "128"],
+     "segments_per_minibatch (32) is more than the 16 segments of a batch"),
+    (["train", "--env", "fc-5x5", "--num-envs", "8", "--frames-per-batch", "64", "--segments-per-minibatch",
+      "4"], "discriminator_batch (128) is more than frames_per_batch (64)"),
 ])
 def test_cli_config_errors_name_the_field(argv, match, capsys, tmp_path):
     assert main([*argv, "--out", str(tmp_path / "x")]) == 2
@@ -449,3 +458,16 @@ def test_own_fire_coef_labels_the_env_and_demos_and_trains_the_head(tmp_path):
     demos = Trainer(unlabelled, tmp_path / "c").demos
     with pytest.raises(DatasetError, match=r"\('action', 'own_cell_fire'\) .* has none"):
         Trainer(cfg, tmp_path / "d", demos=demos)
+
+
+def test_a_solo_checkpoint_writes_best_before_what_resume_reads(tmp_path, monkeypatch):
+    """``last.pt`` (what --resume reads, recording the new best) is written after ``best.pt``: a run killed
+    between the two used to resume past an improving iteration whose weights best.pt never got."""
+    import mixture.training.trainer as trainer_mod
+
+    cfg = make_config("pp-5x5", "mixture", seed=0, **TINY)
+    tr = Trainer(cfg, tmp_path)
+    written = []
+    monkeypatch.setattr(trainer_mod, "atomic_save", lambda obj, path: written.append(path.name))
+    tr.save_checkpoint(best=True)
+    assert written == ["best.pt", "last.pt"]

@@ -41,7 +41,8 @@ class MetricsLog:
 
         kwargs, log_dir = {}, self.path.parent / self.backend_name
         if self.backend_name == "wandb":  # writes <run dir>/wandb/; WANDB_MODE=offline needs no network
-            kwargs["wandb_kwargs"] = {"project": "mixture"}
+            # one run per seed: a group's seeds share a process, where wandb.init would return the active run
+            kwargs["wandb_kwargs"] = {"project": "mixture", "reinit": "create_new"}
             log_dir = self.path.parent
         self._backend = get_logger(self.backend_name, logger_name=str(log_dir), experiment_name=self.exp_name,
                                    **kwargs)

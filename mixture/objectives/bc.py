@@ -48,7 +48,8 @@ class BCLoss(LossModule):
         self.own_fire = own_fire
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
-        pass
+        if self.own_fire is not None and "mask" in kwargs:  # the own-fire term reads the same segments
+            self.own_fire.set_keys(mask=kwargs["mask"])
 
     def terms(self, td: TensorDictBase, evaluated: TensorDictBase) -> dict[str, torch.Tensor]:
         keys = self.tensor_keys

@@ -31,7 +31,7 @@ from torchrl.objectives import LossModule
 from mixture.modules.discriminator import Discriminator
 from mixture.modules.noise import uniform
 from mixture.modules.spec import MissingKeyError
-from mixture.objectives._utils import make_adam, read_mask
+from mixture.objectives._utils import make_adam, read_mask, require
 
 
 def _pooled(logits: dict[str, torch.Tensor], mask: torch.Tensor | None):
@@ -85,11 +85,12 @@ class DiscriminatorLoss(LossModule):
             return td
         spec = self.discriminator.spec
         out = TensorDict(batch_size=td.batch_size, device=td.device)
+        who = type(self).__name__
         for g in spec.groups:
-            out.set((g, "observation"), td.get((g, "observation")))
-            out.set((g, "action"), td.get((g, k.action)))
+            out.set((g, "observation"), require(td, (g, "observation"), who))
+            out.set((g, "action"), require(td, (g, k.action), who))
             if spec.comm_size:
-                out.set((g, "message"), td.get((g, k.message)))
+                out.set((g, "message"), require(td, (g, k.message), who))
         return out
 
     def terms(self, policy: TensorDictBase, expert: TensorDictBase) -> dict[str, torch.Tensor]:

@@ -61,7 +61,8 @@ class MixTURELoss(LossModule):
         discriminator: optional ``Discriminator`` (``loss_discriminator``).
         mim_decoder: optional MIM decoder (``loss_mim``).
         bc_coef: lambda_BC (10^-1 .. 10^-0.5 in the paper; 0 disables BC).
-        mim_coef: lambda_MIM (0.1 easy, 0.01 medium/hard; 0 disables MIM).
+        mim_coef: lambda_MIM (0.1 easy, 0.01 medium/hard; 0 disables MIM). Default 0.01 with a decoder, 0
+            without; > 0 without a decoder is refused (the term would silently be missing).
         discriminator_coef: weight of ``loss_discriminator`` (0 disables it here).
         clip_epsilon, critic_coeff, entropy_coeff, gamma, lmbda: PPO (0.2, 1, 0, 0.99, 0.5; TorchRL's
             spellings, ``critic_coef`` / ``entropy_coef`` are deprecated aliases).
@@ -74,9 +75,11 @@ class MixTURELoss(LossModule):
 
     @dataclass
     class _AcceptedKeys(PPOLoss._AcceptedKeys):
-        """PPO's keys (forwarded to the PPO term) plus the expert sub-TensorDict."""
+        """PPO's keys (forwarded to the PPO term) plus the expert sub-TensorDict and the own-cell fire
+        label (forwarded to the own-fire term)."""
 
         expert: NestedKey = "expert"
+        label: str = "own_cell_fire"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -89,7 +92,7 @@ class MixTURELoss(LossModule):
         mim_decoder=None,
         *,
         bc_coef: float = 0.1,
-        mim_coef: float = 0.01,
+        mim_coef: float | None = None,
         discriminator_coef: float = 1.0,
         clip_epsilon: float = 0.2,
         critic_coeff: float | None = None,
@@ -116,6 +119,11 @@ class MixTURELoss(LossModule):
             **deprecated,
         )
         self.bc = BCLoss(policy, bc_coef)
+        if mim_coef is None:  # the default: 0.01 with a decoder, no MIM term without one
+            mim_coef = 0.01 if mim_decoder is not None else 0.0
+        if mim_coef and mim_decoder is None:
+            raise InputError(f"mim_coef={mim_coef} needs a MIM decoder (MixTURELoss(..., mim_decoder=...)); "
+                             "without one the MIM term would be dropped")
         self.mim = MIMLoss(policy, mim_decoder, mim_coef) if mim_decoder is not None else None
         self.disc = DiscriminatorLoss(discriminator, gp_coef=gp_coef) if discriminator is not None else None
         self.discriminator_coef = discriminator_coef
@@ -152,6 +160,7 @@ class MixTURELoss(LossModule):
             (self.bc, ("action", "message", "mask")),
             (self.mim, ("mask",)),
             (self.disc, ("mask", "action", "message")),  # the expert td is this loss's to read
+            (self.own_fire, ("label", "mask")),
         ):
             if sub is not None:
                 chosen = {k: v for k, v in keys.items() if k in names}
@@ -177,7 +186,10 @@ class MixTURELoss(LossModule):
     def in_keys(self) -> list:
         """Every key ``forward`` may read: the PPO term's (which include the observations and the configured
         actions / messages the discriminator reads) and the expert sub-td."""
-        return [*self.ppo.in_keys, self.tensor_keys.expert]
+        keys = [*self.ppo.in_keys, self.tensor_keys.expert]
+        if self.own_fire is not None:
+            keys.append((self.own_fire.group, self.tensor_keys.label))
+        return keys
 
     @property
     def out_keys(self) -> list[str]:
@@ -236,9 +248,10 @@ class MixTURELoss(LossModule):
             raise InputError(f"MixTURELoss needs [B, T] segments (time last); got batch "
                              f"{list(tensordict.batch_size)}")
         key = self.tensor_keys.expert
-        if expert is None and key in tensordict.keys():
+        nested = key in tensordict.keys(include_nested=True)  # ("data", "expert") as well as "expert"
+        if expert is None and nested:
             expert = tensordict.get(key)
-        policy_td = tensordict.exclude(key) if key in tensordict.keys() else tensordict
+        policy_td = tensordict.exclude(key) if nested else tensordict
         use_bc = self.bc_coef > 0 and expert is not None
         use_disc = self.disc is not None and self.discriminator_coef > 0 and expert is not None
         evaluated, evaluated_expert = self._evaluate(policy_td, expert if use_bc else None)

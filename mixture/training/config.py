@@ -182,7 +182,7 @@ def fill_defaults(cfg: TrainConfig) -> TrainConfig:
     if c.bc_pretrain_epochs is None:
         c.bc_pretrain_epochs = 50 if c.bc == "offline" and algo.ppo else 0  # bc-dc: BC epochs only
     if c.mim_coef is None:
-        c.mim_coef = (0.1 if easy else 0.01) if algo.mim else 0.0
+        c.mim_coef = (0.1 if easy else 0.01) if algo.mim and c.comm != "none" else 0.0
     table_algo = algo.name if algo.name in ("marl", "nc-ma-gail", "ma-gail", "mixture") else "mixture"
     if c.lr is None:
         c.lr = 1e-3 if diff == "human" or algo.name == "bc-dc" else 10 ** _LOG_LR[(family, diff)][table_algo]
@@ -264,6 +264,9 @@ def validate(c: TrainConfig) -> None:
         v = getattr(c, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise InputError(f"{name} must be a non-negative number (finite, not a bool); got {v!r}")
+    if c.mim_coef > 0 and c.comm == "none":
+        raise InputError(f"mim_coef ({c.mim_coef}) > 0 reconstructs the messages of the policy's channel: it "
+                         f"needs comm attention or concat, not comm 'none' (pass --mim-coef 0)")
     if not 0 < c.gamma <= 1 or not 0 <= c.lmbda <= 1:
         raise InputError(f"gamma must be in (0, 1] and lmbda in [0, 1]; got {c.gamma}, {c.lmbda}")
     v = c.max_grad_norm

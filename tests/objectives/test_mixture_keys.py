@@ -83,8 +83,10 @@ def test_each_coefficient_is_stored_once(fc_spec):
     assert "loss_mim" not in out.keys()
     loss.bc.coef = 0.0  # setting the sub-loss is the same thing
     assert loss.bc_coef == 0.0 and "loss_bc" not in loss(td, demo).keys()
-    no_mim = MixTURELoss(loss.policy, loss.critic, mim_coef=0.01)
+    no_mim = MixTURELoss(loss.policy, loss.critic)  # no decoder: the default is no MIM term
     assert no_mim.mim_coef == 0.0
+    with pytest.raises(ValueError, match="mim_coef=0.01 needs a MIM decoder"):  # it used to be dropped
+        MixTURELoss(loss.policy, loss.critic, mim_coef=0.01)
     with pytest.raises(ValueError, match="needs a MIM decoder"):
         no_mim.mim_coef = 0.1
 

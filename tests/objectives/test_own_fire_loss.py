@@ -118,3 +118,32 @@ def test_bad_input_is_named():
         loss(td)
     with pytest.raises(InputError, match="no group 'action'"):
         OwnCellFireLoss(make_policy(make_spec("pp-5x5"), H, "attention"))
+
+
+def test_set_keys_reaches_the_own_fire_term_and_a_nested_expert_key_is_found():
+    """MixTURELoss.set_keys(mask=..., label=...) renames the own-fire term's keys too (it kept the default
+    mask: its loss averaged over padded steps), and an expert batch under a nested key is read (it was
+    looked up among the top-level keys only: BC and the discriminator silently dropped out)."""
+    spec = make_spec("fc-5x5")
+    torch.manual_seed(0)
+    policy, critic = make_policy(spec, H, "attention"), make_critic(spec, H, shuffle=False)
+    loss = MixTURELoss(policy, critic, bc_coef=0.3, mim_coef=0.0, own_fire_coef=0.5)
+    td, demo = _labelled(spec, (3, 4), seed=0), _labelled(spec, (3, 4), seed=1)  # a nested td: same batch
+    mask = torch.ones(3, 4, dtype=torch.bool)
+    mask[:, 2:] = False  # padded steps, whose labels the loss must not read
+    td["collector", "mask"] = mask
+    expected = loss(td, demo)
+
+    other = td.clone()
+    other["valid"] = other.pop(("collector", "mask"))
+    other["action", "fire_here"] = other.pop(("action", "own_cell_fire"))
+    other["action", "fire_here"][:, 2:] = 1 - other["action", "fire_here"][:, 2:]  # flipped where padded
+    other["data", "expert"] = demo.clone()
+    other["data", "expert", "action", "fire_here"] = other["data", "expert"].pop(("action", "own_cell_fire"))
+    loss.set_keys(mask="valid", label="fire_here", expert=("data", "expert"))
+    assert loss.own_fire.tensor_keys.mask == "valid" and loss.own_fire.tensor_keys.label == "fire_here"
+    assert ("action", "fire_here") in loss.in_keys
+    got = loss(other)
+    assert {"loss_bc", "loss_own_fire"} <= set(got.keys())
+    for key in expected.keys():
+        torch.testing.assert_close(got[key], expected[key], msg=key)

@@ -226,3 +226,15 @@ def test_metrics_rows_keep_every_scalar_and_read_back(tmp_path):
     umask = os.umask(0o022)
     os.umask(umask)
     assert (tmp_path / "m.csv").stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_mim_needs_a_channel():
+    """MixTURE without a channel has no messages to reconstruct: its MIM coefficient defaults to 0, and
+    asking for one is refused (the run's config said MIM 0.1 while no MIM term ran)."""
+    from mixture.errors import InputError
+    from mixture.training.config import make_config
+
+    assert make_config("pp-5x5", "mixture", comm="none").mim_coef == 0.0
+    assert make_config("pp-5x5", "mixture").mim_coef == 0.1
+    with pytest.raises(InputError, match=r"mim_coef \(0.1\) > 0 .* needs comm attention or concat"):
+        make_config("pp-5x5", "ma-gail", mim_coef=0.1)

@@ -154,14 +154,19 @@ class PPOLoss(LossModule):
         pass
 
     def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams) -> PPOLoss:
-        """TorchRL's constructor of the value estimator: only ``ValueEstimators.GAE`` (the default), with
-        ``gamma`` / ``lmbda`` hyper-parameters (``device`` is accepted and ignored)."""
+        """TorchRL's constructor of the value estimator: only ``ValueEstimators.GAE`` (the default; TorchRL's
+        string aliases ``"gae"`` / ``"GAE"`` too), with ``gamma`` / ``lmbda`` hyper-parameters (``device`` and
+        ``differentiable``, of TorchRL's ``default_value_kwargs``, are accepted and ignored: GAE here runs
+        without gradient)."""
         value_type = self.default_value_estimator if value_type is None else value_type
+        if isinstance(value_type, str) and value_type.lower() == ValueEstimators.GAE.name.lower():
+            value_type = ValueEstimators.GAE
         if value_type != ValueEstimators.GAE:
             raise NotImplementedError(
                 f"PPOLoss implements only ValueEstimators.GAE (multi-group GAE with a centralised critic); "
                 f"got {value_type!r}")
         hyperparams.pop("device", None)
+        hyperparams.pop("differentiable", None)
         unknown = sorted(set(hyperparams) - {"gamma", "lmbda"})
         if unknown:
             raise TypeError(f"make_value_estimator: unknown hyper-parameters {unknown}; allowed: gamma, "

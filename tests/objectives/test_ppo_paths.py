@@ -158,3 +158,17 @@ def test_make_value_estimator_gae_is_torchrl_api():
     torch.testing.assert_close(td["predator", "value_target"].flatten(), torch.tensor([1.225, 0.0, 2.45]))
     with pytest.raises(NotImplementedError, match="GAE"):
         loss.make_value_estimator(ValueEstimators.TD0)
+    # TorchRL's string alias and its default keyword arguments (``differentiable``) are accepted too
+    from torchrl.objectives.utils import default_value_kwargs
+
+    again = PPOLoss(policy, critic)
+    again.make_value_estimator("gae", **{**default_value_kwargs(ValueEstimators.GAE), "gamma": 0.9,
+                                         "lmbda": 0.5})
+    assert again.value_type == ValueEstimators.GAE
+    td2 = make_batch(spec, (1, 3), H)
+    td2["next", "predator", "reward"] = torch.tensor([1.0, 0.0, 2.0]).reshape(1, 3, 1, 1)
+    td2["next", "predator", "done"][0, 1] = True
+    again.value_estimator(td2)
+    torch.testing.assert_close(td2["predator", "advantage"].flatten(), torch.tensor([0.725, -0.5, 1.95]))
+    with pytest.raises(NotImplementedError, match="GAE"):
+        again.make_value_estimator("td0")

@@ -52,6 +52,10 @@ def _bce(z: torch.Tensor, target: float, w: torch.Tensor | None) -> torch.Tensor
     return loss.mean() if w is None else (loss * w).sum() / w.sum().clamp_min(1.0)
 
 
+def _mean(x: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
+    return x.mean() if w is None else (x * w).sum() / w.sum().clamp_min(1.0)
+
+
 class DiscriminatorLoss(LossModule):
     """GAIL discriminator loss (eq. 1) with an optional gradient penalty; trained with its own optimiser."""
 
@@ -101,8 +105,8 @@ class DiscriminatorLoss(LossModule):
         loss = _bce(z_exp, 1.0, w_exp) + _bce(z_pol, 0.0, w_pol)
         out = {
             "loss_discriminator": loss,
-            "d_expert": torch.sigmoid(z_exp.detach()).mean(),
-            "d_policy": torch.sigmoid(z_pol.detach()).mean(),
+            "d_expert": _mean(torch.sigmoid(z_exp.detach()), w_exp),  # over valid steps, as the loss
+            "d_policy": _mean(torch.sigmoid(z_pol.detach()), w_pol),
         }
         if self.gp_coef > 0:
             out["loss_gradient_penalty"] = self.gp_coef * self._gradient_penalty(f_exp, f_pol)

@@ -105,6 +105,39 @@ def test_discriminator_loss_pools_agents_and_reads_expert_key(fc_spec):
     assert out["loss_discriminator"].item() == pytest.approx(expected, rel=1e-6)
 
 
+def test_discriminator_diagnostics_read_only_valid_steps(fc_spec):
+    """d_expert / d_policy average D over the valid steps, as loss_discriminator does. By hand first (the
+    last layers' weights zeroed: D = sigmoid(1) for perception, sigmoid(-2) for action agents); then with
+    the padded steps' inputs changed, the masked diagnostics equal those of the valid step 0 alone."""
+    d = make_discriminator(fc_spec, "decentralized")
+    with torch.no_grad():
+        for g, v in (("perception", 1.0), ("action", -2.0)):
+            d.nets[g][-1].weight.zero_()
+            d.nets[g][-1].bias.fill_(v)
+    pol = make_batch(fc_spec, (3, 4), training=False, seed=1)
+    exp = make_batch(fc_spec, (3, 4), training=False, seed=2)
+    mask = torch.zeros(3, 4, dtype=torch.bool)
+    mask[:, 0] = True
+    pol["collector", "mask"] = exp["collector", "mask"] = mask
+    s = lambda x: 1 / (1 + math.exp(-x))  # noqa: E731
+    want = (2 * s(1.0) + s(-2.0)) / 3  # pooled over 2 perception + 1 action agents
+    out = DiscriminatorLoss(d)(pol, exp)
+    assert out["d_expert"].item() == pytest.approx(want, rel=1e-6)
+    for td in (pol, exp):
+        for g in fc_spec.groups:
+            td[g, "observation"][:, 1:] = 1e4
+    with torch.no_grad():
+        for net in d.nets.values():
+            net[-1].weight.fill_(1.0)
+    moved = DiscriminatorLoss(d)(pol, exp)
+    unmasked = DiscriminatorLoss(d)(pol.exclude("collector"), exp.exclude("collector"))
+    assert moved["d_expert"].item() != pytest.approx(unmasked["d_expert"].item())
+    # on the valid steps alone: D of the unchanged step-0 inputs (computed on step 0 by itself)
+    step0 = DiscriminatorLoss(d)(pol[:, :1].exclude("collector"), exp[:, :1].exclude("collector"))
+    assert moved["d_expert"].item() == pytest.approx(step0["d_expert"].item(), rel=1e-6)
+    assert moved["d_policy"].item() == pytest.approx(step0["d_policy"].item(), rel=1e-6)
+
+
 def test_gradient_penalty_is_positive_and_differentiable(fc_spec):
     d = make_discriminator(fc_spec, "mixed")
     loss = DiscriminatorLoss(d, gp_coef=10.0)

@@ -166,6 +166,12 @@ def config_from_args(args):
     overrides["greedy_eval"] = args.greedy_eval
     overrides["comm_memory"] = args.comm_memory
     overrides["max_grad_norm"] = args.max_grad_norm
+    if args.frames is not None:
+        from mixture.algorithms import get_algorithm
+
+        if not get_algorithm(args.algo).ppo:
+            raise InputError(f"--frames counts env frames; {args.algo} trains on the demonstrations only "
+                             f"(no env frames): its budget is --iterations (BC epochs)")
     if args.fast:
         overrides = fast_overrides(args.env, args.algo, overrides)
     seeds = getattr(args, "seeds", None)

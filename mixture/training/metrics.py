@@ -69,7 +69,8 @@ class MetricsLog:
         self._flush()
         backend = self._logger()
         if backend is not None:
-            step = int(row.get("frames", row.get("iteration", 0)))
+            # env frames; an offline method (bc-dc) collects none: its epochs (iterations) instead
+            step = int(row.get("frames") or row.get("iteration", 0))
             for k, v in row.items():
                 if isinstance(v, (int, float)) and math.isfinite(float(v)):
                     backend.log_scalar(k, float(v), step=step)

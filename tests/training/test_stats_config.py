@@ -238,3 +238,21 @@ def test_mim_needs_a_channel():
     assert make_config("pp-5x5", "mixture").mim_coef == 0.1
     with pytest.raises(InputError, match=r"mim_coef \(0.1\) > 0 .* needs comm attention or concat"):
         make_config("pp-5x5", "ma-gail", mim_coef=0.1)
+
+
+def test_backend_steps_are_frames_or_an_offline_methods_iterations(tmp_path):
+    """tensorboard / wandb points are at the row's env frames; an offline method (bc-dc) has 0 frames in
+    every row, so its points go at the iteration (they all landed at step 0)."""
+    from mixture.training.metrics import MetricsLog
+
+    logged = []
+
+    class Backend:
+        def log_scalar(self, k, v, step):
+            logged.append((k, step))
+
+    log = MetricsLog(tmp_path / "m.csv")
+    log._backend = Backend()
+    log.write({"iteration": 3, "frames": 0, "loss_bc": 1.0})
+    log.write({"iteration": 4, "frames": 4096, "loss_bc": 0.5})
+    assert ("loss_bc", 3) in logged and ("loss_bc", 4096) in logged

@@ -211,6 +211,8 @@ def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tmp_path, monkeypat
      "segments_per_minibatch (32) is more than the 16 segments of a batch"),
     (["train", "--env", "fc-5x5", "--num-envs", "8", "--frames-per-batch", "64", "--segments-per-minibatch",
       "4"], "discriminator_batch (128) is more than frames_per_batch (64)"),
+    (["train", "--env", "fc-5x5", "--algo", "bc-dc", "--frames", "100000"],
+     "bc-dc trains on the demonstrations only (no env frames): its budget is --iterations"),
 ])
 def test_cli_config_errors_name_the_field(argv, match, capsys, tmp_path):
     assert main([*argv, "--out", str(tmp_path / "x")]) == 2

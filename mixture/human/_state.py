@@ -86,9 +86,5 @@ def step_one(env, agent: int, action: int, messages=None) -> TensorDict:
 
 
 def spread_fire(env) -> None:
-    """Move env 0's fire one random-walk step now (``SimpleFireCommanderEnv.spread``).
-
-    Called through the class: ``FireCommanderEnv.__init__`` sets an instance attribute ``spread`` (the
-    per-cell spread rates of the full FC model) that shadows the method on the instance.
-    """
+    """Move env 0's fire one random-walk step now (``SimpleFireCommanderEnv.spread``)."""
     env.spread()

@@ -12,7 +12,7 @@ A user's study is a small TOML file with the same fields (:func:`load_study`)::
     presets = ["fc-5x5"]
     seeds = [0, 1, 2]
     profile = "paper"          # or "fast" (mixture train --fast)
-    profiles = { "fc-10x10" = "paper" }   # optional: a preset's own profile (the others: profile)
+    # profiles = { "fc-5x5" = "fast" }   # optional: a preset's own profile (the others: profile)
     frames = 327680            # optional: the budget (default: the difficulty's, as mixture train)
     [[arms]]
     name = "mixture"
@@ -100,7 +100,7 @@ class Study:
         overrides: ``TrainConfig`` fields for every arm (an arm's own win).
         threads: torch threads (and Ray CPUs) per run; a group of seeds is one task with this many CPUs.
         group: train a (preset, arm)'s seeds as one vectorised group: ``auto`` where it is faster (width
-            64: the 5x5 presets, docs/performance.md#seeds-in-parallel), ``always`` or ``never``.
+            64: the 5x5 presets, docs/performance.md, "Seeds in parallel"), ``always`` or ``never``.
         claims: :class:`Claim` s the report judges.
         figure: which figure of the paper the report draws it as (``fig6`` pools easy/medium/hard).
         description: one line.

@@ -496,10 +496,30 @@ def check_budget(study: Study, out: Path) -> None:
                          f"choose another --out")
 
 
+@contextlib.contextmanager
+def _records_lock(out: Path):
+    """An exclusive lock on ``OUT/studies/.lock`` while a record is read, merged and written: two drivers on
+    one directory (one per core) would otherwise lose one's presets or seeds when they record at once."""
+    import fcntl
+
+    (out / "studies").mkdir(parents=True, exist_ok=True)
+    with open(out / "studies" / ".lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def record_study(study: Study, out: Path) -> Path:
     """Write ``OUT/studies/<name>.json``; seeds, presets and arms already recorded there are kept (a report
     covers them), each preset with the profile it ran last at (``profiles`` names the presets whose profile
-    is not the record's ``profile``)."""
+    is not the record's ``profile``). The read-merge-write holds ``OUT/studies/.lock``."""
+    with _records_lock(Path(out)):
+        return _record_study(study, Path(out))
+
+
+def _record_study(study: Study, out: Path) -> Path:
     from mixture.training.checkpoint import atomic_write_text
 
     path = out / "studies" / f"{study.name}.json"

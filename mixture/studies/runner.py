@@ -498,23 +498,24 @@ def check_budget(study: Study, out: Path) -> None:
 
 @contextlib.contextmanager
 def _records_lock(out: Path):
-    """An exclusive lock on ``OUT/studies/.lock`` while a record is read, merged and written: two drivers on
-    one directory (one per core) would otherwise lose one's presets or seeds when they record at once."""
+    """An exclusive lock on the directory ``OUT/studies`` (``flock`` on its descriptor: no lock file to
+    archive or commit) while a record is read, merged and written: two drivers on one directory (one per
+    core) would otherwise lose one's presets or seeds when they record at once."""
     import fcntl
 
     (out / "studies").mkdir(parents=True, exist_ok=True)
-    with open(out / "studies" / ".lock", "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
+    fd = os.open(out / "studies", os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def record_study(study: Study, out: Path) -> Path:
     """Write ``OUT/studies/<name>.json``; seeds, presets and arms already recorded there are kept (a report
     covers them), each preset with the profile it ran last at (``profiles`` names the presets whose profile
-    is not the record's ``profile``). The read-merge-write holds ``OUT/studies/.lock``."""
+    is not the record's ``profile``). The read-merge-write holds a lock on ``OUT/studies``."""
     with _records_lock(Path(out)):
         return _record_study(study, Path(out))
 

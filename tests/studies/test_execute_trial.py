@@ -94,8 +94,9 @@ def test_a_run_directory_in_training_is_not_trained_by_a_second_task(tmp_path, t
 
 
 def test_recording_a_study_waits_for_another_drivers_record(tmp_path):
-    """Two drivers on one directory record their studies one at a time (OUT/studies/.lock): an unlocked
-    read-merge-write could lose the other driver's presets or seeds."""
+    """Two drivers on one directory record their studies one at a time (a lock on OUT/studies): an
+    unlocked read-merge-write could lose the other driver's presets or seeds."""
+    import os
     import threading
     import time
 
@@ -104,12 +105,12 @@ def test_recording_a_study_waits_for_another_drivers_record(tmp_path):
     study = _study()
     (tmp_path / "studies").mkdir()
     done = threading.Event()
-    with open(tmp_path / "studies" / ".lock", "a") as held:
-        fcntl.flock(held, fcntl.LOCK_EX)  # another driver is recording
-        worker = threading.Thread(target=lambda: (record_study(study, tmp_path), done.set()))
-        worker.start()
-        time.sleep(0.5)
-        assert not done.is_set() and not (tmp_path / "studies" / "tiny.json").exists()
-        fcntl.flock(held, fcntl.LOCK_UN)
+    held = os.open(tmp_path / "studies", os.O_RDONLY)
+    fcntl.flock(held, fcntl.LOCK_EX)  # another driver is recording
+    worker = threading.Thread(target=lambda: (record_study(study, tmp_path), done.set()))
+    worker.start()
+    time.sleep(0.5)
+    assert not done.is_set() and not (tmp_path / "studies" / "tiny.json").exists()
+    os.close(held)
     worker.join(10)
     assert done.is_set() and json.loads((tmp_path / "studies" / "tiny.json").read_text())["seeds"] == [0, 1]

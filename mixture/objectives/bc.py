@@ -62,6 +62,25 @@ class BCLoss(LossModule):
             total = nll if total is None else total + nll
         return {"loss_bc": self.coef * total}
 
+    @property
+    def in_keys(self) -> list:
+        """Every key ``forward`` reads (TorchRL's ``LossModule.in_keys``): the policy's, the expert's actions
+        (and messages) and the mask [, the own-fire term's label]."""
+        k, groups = self.tensor_keys, self.policy.agent_groups
+        keys = list(self.policy.in_keys)
+        for g in groups.groups:
+            keys.append((g, k.action))
+            if groups.comm_size:
+                keys.append((g, k.message))
+        keys.append(k.mask)
+        if self.own_fire is not None:
+            keys += [(self.own_fire.group, self.own_fire.tensor_keys.label), self.own_fire.tensor_keys.mask]
+        return list(dict.fromkeys(keys))
+
+    @property
+    def out_keys(self) -> list[str]:
+        return ["loss_bc"] + ([] if self.own_fire is None else self.own_fire.out_keys)
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """``tensordict``: expert ``[B, T]`` segments (time last)."""
         if tensordict.batch_dims < 2:

@@ -97,6 +97,21 @@ class DiscriminatorLoss(LossModule):
                 out.set((g, "message"), require(td, (g, k.message), who))
         return out
 
+    @property
+    def in_keys(self) -> list:
+        """Every key ``forward`` reads: each group's observation, action (and message), the mask, and the
+        expert sub-TensorDict (the same leaves) unless it is passed as an argument."""
+        k, spec = self.tensor_keys, self.discriminator.spec
+        keys = []
+        for g in spec.groups:
+            keys += [(g, "observation"), (g, k.action)] + ([(g, k.message)] if spec.comm_size else [])
+        return keys + [k.mask, k.expert]
+
+    @property
+    def out_keys(self) -> list[str]:
+        keys = ["loss_discriminator", "d_expert", "d_policy"]
+        return keys + (["loss_gradient_penalty"] if self.gp_coef > 0 else [])
+
     def terms(self, policy: TensorDictBase, expert: TensorDictBase) -> dict[str, torch.Tensor]:
         d = self.discriminator
         f_pol, f_exp = d.features(self._inputs(policy)), d.features(self._inputs(expert))

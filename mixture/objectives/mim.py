@@ -55,6 +55,15 @@ class MIMLoss(LossModule):
             total = mse if total is None else total + mse
         return {"loss_mim": self.coef * total}
 
+    @property
+    def in_keys(self) -> list:
+        """Every key ``forward`` reads: the policy's and the mask."""
+        return list(dict.fromkeys([*self.policy.in_keys, self.tensor_keys.mask]))
+
+    @property
+    def out_keys(self) -> list[str]:
+        return ["loss_mim"]
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if tensordict.batch_dims < 2:
             raise InputError(f"MIMLoss needs [B, T] segments (time last); got batch "

@@ -70,6 +70,16 @@ class OwnCellFireLoss(LossModule):
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
 
+    @property
+    def in_keys(self) -> list:
+        """Every key ``forward`` reads: the policy's, the label and the mask."""
+        return list(dict.fromkeys([*self.policy.in_keys, (self.group, self.tensor_keys.label),
+                                   self.tensor_keys.mask]))
+
+    @property
+    def out_keys(self) -> list[str]:
+        return ["loss_own_fire", "own_fire_accuracy"]
+
     def terms(self, td: TensorDictBase, evaluated: TensorDictBase) -> dict[str, torch.Tensor]:
         """``td``: input segments ``[B, T]`` (labels, mask); ``evaluated``: the policy's forward of them."""
         g = self.group

@@ -164,3 +164,30 @@ def test_mim_detach_target_stops_only_the_target_gradient(fc_spec):
             torch.testing.assert_close(a, b)
     on, off = (grads(MIMLoss(policy, decoder, 1.0, detach_target=d)(td)["loss_mim"]) for d in (True, False))
     assert any((a - b).abs().max() > 1e-6 for a, b in zip(on, off))
+
+
+def test_every_sub_loss_says_what_it_reads_and_writes():
+    """BCLoss, MIMLoss, DiscriminatorLoss and OwnCellFireLoss have TorchRL's in_keys / out_keys: each loss
+    computed from ``td.select(*in_keys)`` equals the loss of the whole td, and emits exactly ``out_keys``."""
+    from mixture.objectives import BCLoss, DiscriminatorLoss, OwnCellFireLoss
+
+    spec = make_spec("fc-5x5", comm_size=3)
+    torch.manual_seed(0)
+    policy, dec = make_policy(spec, H, "attention"), make_mim_decoder(spec, H, "attention")
+    td = make_batch(spec, (3, 4), H, seed=0)
+    td["action", "own_cell_fire"] = torch.randint(0, 2, (3, 4, spec.teams["action"], 1)).float()
+    td["expert"] = make_batch(spec, (3, 4), H, seed=1, training=False)
+    mask = torch.ones(3, 4, dtype=torch.bool)
+    mask[:, -1] = False
+    td["collector", "mask"] = td["expert", "collector", "mask"] = mask
+    losses = {"bc": BCLoss(policy, own_fire=OwnCellFireLoss(policy)), "mim": MIMLoss(policy, dec),
+              "own_fire": OwnCellFireLoss(policy),
+              "disc": DiscriminatorLoss(make_discriminator(spec, "mixed", shuffle=False), gp_coef=1.0)}
+    for name, loss in losses.items():
+        torch.manual_seed(1)
+        whole = loss(td.clone())
+        assert set(whole.keys()) == set(loss.out_keys), name
+        torch.manual_seed(1)
+        part = loss(td.select(*loss.in_keys))  # every in_key is there
+        for key in loss.out_keys:
+            torch.testing.assert_close(part[key], whole[key], msg=f"{name}: {key}")

@@ -823,8 +823,9 @@ class Trainer:
                 self.timings["policy"] += elapsed
                 self.save_checkpoint()  # long pretraining (50 epochs in fig9) resumes from its last epoch
                 t0 = time.perf_counter()
-            # under their own names: the online BC term's loss_bc of this iteration would overwrite them
-            rows.update({f"pretrain_{name}": v for name, v in self.pretrain_stats.items()})
+            # its loss_bc as pretrain_loss_bc: the online term's loss_bc of this iteration would overwrite it
+            rows.update({"pretrain_loss_bc" if name == "loss_bc" else name: v
+                         for name, v in self.pretrain_stats.items()})
             if self.pretrain_evals is None:  # what pretraining alone gives, on iteration 0's episodes
                 self.pretrain_evals = self.evaluate_seeds()
                 t0 = time.perf_counter()

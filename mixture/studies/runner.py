@@ -351,24 +351,24 @@ def _add_wall_time(t: Trial, seconds: float) -> None:
     atomic_write_text(json.dumps({"seeds": t.seeds, "wall_s": before + seconds}), t.record)
 
 
-def _lock_run_dirs(t: Trial, dirs: list[Path]) -> tuple[list, str | None]:
-    """Non-blocking exclusive locks on ``dir/.train.lock`` of every run directory ``t`` writes, in order:
-    ``(open lock files, None)``, or ``([], why)`` when another process holds one (a solo task and a group
-    task, or two groups, that cover the same seed lock different task logs but the same run directory)."""
+def _lock_run_dirs(t: Trial, dirs: list[Path]) -> tuple[list[int], str | None]:
+    """Non-blocking exclusive ``flock`` s on every run directory ``t`` writes (on the directories themselves,
+    as :func:`_records_lock`: no lock file), in order: ``(descriptors, None)``, or ``([], why)`` when another
+    process holds one (a solo task and a group task, or two groups, that cover the same seed lock different
+    task logs but the same run directory). Closing a descriptor releases its lock."""
     import fcntl
 
-    held = []
+    held: list[int] = []
     for d in dirs:
         d.mkdir(parents=True, exist_ok=True)
-        f = open(d / ".train.lock", "a")
+        fd = os.open(d, os.O_RDONLY)
         try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            f.close()
-            for h in held:
-                h.close()
-            return [], f"another process is training {d} (its .train.lock is held)"
-        held.append(f)
+            for h in [fd, *held]:
+                os.close(h)
+            return [], f"another process is training {d} (the directory is locked)"
+        held.append(fd)
     return held, None
 
 
@@ -430,8 +430,8 @@ def execute_trial(trial: dict) -> dict:
                 return {"status": "failed", "trial": t.name, "log": str(t.log), "seeds": t.seeds,
                         "error": f"{type(err).__name__}: {err}"}
             finally:
-                for f in locks:
-                    f.close()
+                for fd in locks:
+                    os.close(fd)
     return {"status": "done", "trial": t.name, "log": str(t.log), "seeds": t.seeds, "skipped": skipped,
             "episode_len_mean": values, "wall_s": time.time() - start}
 

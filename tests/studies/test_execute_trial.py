@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import os
 
 import pytest
 
@@ -84,10 +85,11 @@ def test_a_run_directory_in_training_is_not_trained_by_a_second_task(tmp_path, t
     solo = next(t for t in plan(study, tmp_path).trials if t.seeds == [0])
     seed_dir = tmp_path / "pp-5x5" / "a" / "seed_0"
     seed_dir.mkdir(parents=True)
-    with open(seed_dir / ".train.lock", "a") as held:
-        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        r = execute_trial(solo.to_dict())
-    assert r["status"] == "failed" and ".train.lock is held" in r["error"] and str(seed_dir) in r["error"]
+    held = os.open(seed_dir, os.O_RDONLY)
+    fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    r = execute_trial(solo.to_dict())
+    os.close(held)
+    assert r["status"] == "failed" and "is locked" in r["error"] and str(seed_dir) in r["error"]
     assert trainers == []
     r = execute_trial(solo.to_dict())  # once it is released, the task runs
     assert r["status"] == "done" and trainers[0]["out"] == seed_dir
@@ -96,7 +98,6 @@ def test_a_run_directory_in_training_is_not_trained_by_a_second_task(tmp_path, t
 def test_recording_a_study_waits_for_another_drivers_record(tmp_path):
     """Two drivers on one directory record their studies one at a time (a lock on OUT/studies): an
     unlocked read-merge-write could lose the other driver's presets or seeds."""
-    import os
     import threading
     import time
 

@@ -95,9 +95,8 @@ def welch_p(a, b, bound: float = 0.0) -> tuple[float, float]:
         return (0.0, 1.0) if diff > 0 else (1.0, 0.0) if diff < 0 else (1.0, 1.0)
     with warnings.catch_warnings():  # one side without spread: scipy warns of precision loss, the test holds
         warnings.simplefilter("ignore", RuntimeWarning)
-        above = sps.ttest_ind(x, y, equal_var=False, alternative="greater").pvalue
-        below = sps.ttest_ind(x, y, equal_var=False, alternative="less").pvalue
-    return float(above), float(below)
+        above = float(sps.ttest_ind(x, y, equal_var=False, alternative="greater").pvalue)
+    return above, 1.0 - above  # the t distribution is continuous: P(T <= t) = 1 - P(T >= t)
 
 
 def bootstrap_iqm(runs, n_boot: int = N_BOOT, alpha: float = 0.95, seed: int = 42):

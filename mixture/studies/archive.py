@@ -9,7 +9,7 @@ checkpoints. What a report and a later ``mixture study run`` need of a *finished
     <preset>/<arm>/seed_<k>/metrics.csv     its curve
     <preset>/<arm>/seed_<k>/train.json      its task's wall time (the ETA of ``mixture study show``)
     <preset>/<arm>/summary.json             a group's IQM and CI, when its seeds trained together
-    <preset>/<arm>/train_seeds*.json        a group task's wall time
+    <preset>/<arm>/train_seeds*.json        a group task's wall time (only when all its seeds are done)
 
 :func:`archive` copies exactly that for every finished run of ``src`` into ``dest`` (a directory under
 git, say). Copying back, ``archive(dest, fresh)``, gives a fresh machine a study directory in which
@@ -80,7 +80,14 @@ def archive(src: str | Path, dest: str | Path) -> dict:
         arm_dirs.add((preset, arm))
     for preset, arm in sorted(arm_dirs):
         group = src / preset / arm / "summary.json"
-        records = sorted((src / preset / arm).glob("train_seeds*.json"))
+        records = []
+        for f in sorted((src / preset / arm).glob("train_seeds*.json")):
+            try:
+                seeds = json.loads(f.read_text()).get("seeds", [])
+            except ValueError:
+                continue
+            if seeds and all((preset, arm, int(s)) in runs for s in seeds):  # an unfinished group's time
+                records.append(f)  # would be added to by its fresh start: it stays behind with its run
         if group.exists():
             seeds = json.loads(group.read_text()).get("seeds", [])
             if all((preset, arm, int(s)) in runs for s in seeds):  # a group: only when all of it is done

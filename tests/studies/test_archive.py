@@ -130,3 +130,16 @@ def test_a_refused_archive_is_reported_and_does_not_stop_the_driver(tmp_path, mo
     assert result["archive_errors"] == [why]
     assert calls == [tmp_path / "kept"]
     assert any(line.startswith(f"  NOT archived to {tmp_path / 'kept'}: ") for line in lines)
+
+
+def test_archive_leaves_an_unfinished_groups_wall_time_behind(tmp_path):
+    """A group's wall-time record is its task's: copied with an unfinished group, a fresh machine's restart of
+    that group would add its time to the lost attempt's."""
+    study, src = _original(tmp_path)
+    record = {"seeds": [1, 2], "wall_s": 5}
+    (src / "fc-5x5" / "base" / "train_seeds1-2.json").write_text(json.dumps(record))  # seed 1 interrupted
+    kept = tmp_path / "kept"
+    archive(src, kept)
+    assert (kept / "fc-5x5" / "ours" / "train_seeds0-2.json").exists()  # a finished group's is kept
+    assert (kept / "fc-5x5" / "base" / "seed_0" / "summary.json").exists()
+    assert not (kept / "fc-5x5" / "base" / "train_seeds1-2.json").exists()

@@ -10,6 +10,38 @@ from mixture.errors import InputError
 from mixture.modules.spec import MissingKeyError
 
 
+class LossMaskKey:
+    """TorchRL's ``LossModule.loss_mask_key``, read and written as this loss's ``mask`` tensor key.
+
+    The losses of this library mask padded segment steps with one entry, their ``mask`` tensor key
+    (``set_keys(mask=...)``; default ``("collector", "mask")``, which TorchRL's ``SliceSampler`` with
+    ``pad_output=True`` and the trainer's segments write). A TorchRL user sets ``loss.loss_mask_key``
+    instead: ``"auto"`` selects that default entry, a ``NestedKey`` another entry, and ``None`` turns
+    masking off (every position counts). A loss holding sub-losses (``_mask_subs``) hands the setting on.
+    """
+
+    @property
+    def loss_mask_key(self) -> NestedKey | None:
+        return self.tensor_keys.mask
+
+    @loss_mask_key.setter
+    def loss_mask_key(self, value: NestedKey | None) -> None:
+        if isinstance(value, str) and value == "auto":
+            value = self.default_keys().mask
+        elif value is not None and not isinstance(value, str) and not (
+            isinstance(value, tuple) and value and all(isinstance(v, str) for v in value)
+        ):
+            raise InputError(f"loss_mask_key must be 'auto', None or a NestedKey (a str or a tuple of str), "
+                             f"got {value!r}")
+        self.tensor_keys.mask = value
+        for sub in self._mask_subs():
+            sub.loss_mask_key = value
+
+    def _mask_subs(self) -> list:
+        """The sub-losses that read the same segments' mask."""
+        return []
+
+
 def read_mask(td: TensorDictBase, key: NestedKey | None) -> torch.Tensor | None:
     """The validity mask ``[*B]`` bool (padded steps of short segments are False), or ``None``."""
     if key is None:

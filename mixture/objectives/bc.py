@@ -27,10 +27,10 @@ from torchrl.objectives import LossModule
 
 from mixture.errors import InputError
 from mixture.modules.policy import MixturePolicy
-from mixture.objectives._utils import agent_mean, read_mask
+from mixture.objectives._utils import LossMaskKey, agent_mean, read_mask
 
 
-class BCLoss(LossModule):
+class BCLoss(LossMaskKey, LossModule):
     """Negative log-likelihood of the expert's integer actions (and messages)."""
 
     @dataclass
@@ -50,6 +50,9 @@ class BCLoss(LossModule):
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         if self.own_fire is not None and "mask" in kwargs:  # the own-fire term reads the same segments
             self.own_fire.set_keys(mask=kwargs["mask"])
+
+    def _mask_subs(self) -> list:
+        return [] if self.own_fire is None else [self.own_fire]
 
     def terms(self, td: TensorDictBase, evaluated: TensorDictBase) -> dict[str, torch.Tensor]:
         keys = self.tensor_keys
@@ -75,7 +78,7 @@ class BCLoss(LossModule):
         keys.append(k.mask)
         if self.own_fire is not None:
             keys += [(self.own_fire.group, self.own_fire.tensor_keys.label), self.own_fire.tensor_keys.mask]
-        return list(dict.fromkeys(keys))
+        return [key for key in dict.fromkeys(keys) if key is not None]  # None: masking off
 
     @property
     def out_keys(self) -> list[str]:

@@ -31,7 +31,7 @@ from torchrl.objectives import LossModule
 from mixture.modules.discriminator import Discriminator
 from mixture.modules.noise import uniform
 from mixture.modules.spec import MissingKeyError
-from mixture.objectives._utils import make_adam, read_mask, require
+from mixture.objectives._utils import LossMaskKey, make_adam, read_mask, require
 
 
 def _pooled(logits: dict[str, torch.Tensor], mask: torch.Tensor | None):
@@ -56,7 +56,7 @@ def _mean(x: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
     return x.mean() if w is None else (x * w).sum() / w.sum().clamp_min(1.0)
 
 
-class DiscriminatorLoss(LossModule):
+class DiscriminatorLoss(LossMaskKey, LossModule):
     """GAIL discriminator loss (eq. 1) with an optional gradient penalty; trained with its own optimiser."""
 
     @dataclass
@@ -105,7 +105,7 @@ class DiscriminatorLoss(LossModule):
         keys = []
         for g in spec.groups:
             keys += [(g, "observation"), (g, k.action)] + ([(g, k.message)] if spec.comm_size else [])
-        return keys + [k.mask, k.expert]
+        return keys + [k.mask, k.expert] if k.mask is not None else keys + [k.expert]
 
     @property
     def out_keys(self) -> list[str]:

@@ -21,10 +21,10 @@ from torchrl.objectives import LossModule
 
 from mixture.errors import InputError
 from mixture.modules.policy import MixturePolicy
-from mixture.objectives._utils import agent_mean, read_mask
+from mixture.objectives._utils import LossMaskKey, agent_mean, read_mask
 
 
-class MIMLoss(LossModule):
+class MIMLoss(LossMaskKey, LossModule):
     """Message reconstruction loss of a MIM decoder on the policy's own forward pass."""
 
     @dataclass
@@ -58,7 +58,7 @@ class MIMLoss(LossModule):
     @property
     def in_keys(self) -> list:
         """Every key ``forward`` reads: the policy's and the mask."""
-        return list(dict.fromkeys([*self.policy.in_keys, self.tensor_keys.mask]))
+        return [k for k in dict.fromkeys([*self.policy.in_keys, self.tensor_keys.mask]) if k is not None]
 
     @property
     def out_keys(self) -> list[str]:

@@ -45,7 +45,7 @@ from mixture.errors import InputError
 from mixture.modules.critic import CentralCritic
 from mixture.modules.discriminator import Discriminator
 from mixture.modules.policy import MixturePolicy
-from mixture.objectives._utils import make_adam
+from mixture.objectives._utils import LossMaskKey, make_adam
 from mixture.objectives.bc import BCLoss
 from mixture.objectives.discriminator import DiscriminatorLoss
 from mixture.objectives.mim import MIMLoss
@@ -53,7 +53,7 @@ from mixture.objectives.own_fire import OwnCellFireLoss
 from mixture.objectives.ppo import PPOLoss
 
 
-class MixTURELoss(LossModule):
+class MixTURELoss(LossMaskKey, LossModule):
     """Composite loss of MixTURE (and, with other coefficients / modules, of every baseline).
 
     Args:
@@ -166,6 +166,9 @@ class MixTURELoss(LossModule):
                 chosen = {k: v for k, v in keys.items() if k in names}
                 if chosen:
                     sub.set_keys(**chosen)
+
+    def _mask_subs(self) -> list:
+        return [s for s in (self.ppo, self.bc, self.mim, self.disc, self.own_fire) if s is not None]
 
     @property
     def discriminator(self) -> Discriminator | None:

@@ -34,14 +34,14 @@ from torchrl.objectives import LossModule
 from mixture.errors import InputError
 from mixture.modules.policy import MixturePolicy
 from mixture.modules.rows import linear_rows
-from mixture.objectives._utils import agent_mean, read_mask, require
+from mixture.objectives._utils import LossMaskKey, agent_mean, read_mask, require
 
 #: The group whose agents predict their own cell, and the label's key within the group.
 GROUP = "action"
 LABEL = "own_cell_fire"
 
 
-class OwnCellFireLoss(LossModule):
+class OwnCellFireLoss(LossMaskKey, LossModule):
     """Binary cross-entropy of each action agent's prediction of whether its own cell burns.
 
     Args:
@@ -73,8 +73,8 @@ class OwnCellFireLoss(LossModule):
     @property
     def in_keys(self) -> list:
         """Every key ``forward`` reads: the policy's, the label and the mask."""
-        return list(dict.fromkeys([*self.policy.in_keys, (self.group, self.tensor_keys.label),
-                                   self.tensor_keys.mask]))
+        keys = [*self.policy.in_keys, (self.group, self.tensor_keys.label), self.tensor_keys.mask]
+        return [k for k in dict.fromkeys(keys) if k is not None]  # None: masking off
 
     @property
     def out_keys(self) -> list[str]:

@@ -48,7 +48,7 @@ from mixture.errors import InputError
 from mixture.modules.critic import CentralCritic
 from mixture.modules.noise import in_vmap
 from mixture.modules.policy import MixturePolicy
-from mixture.objectives._utils import agent_mean, agent_standardize, read_mask, require
+from mixture.objectives._utils import LossMaskKey, agent_mean, agent_standardize, read_mask, require
 
 
 def _gae_out_of_place(gamma: float, lmbda: float, state_value: torch.Tensor, next_state_value: torch.Tensor,
@@ -97,7 +97,7 @@ class _GroupGAE:
         return self._loss.compute_advantage(tensordict)
 
 
-class PPOLoss(LossModule):
+class PPOLoss(LossMaskKey, LossModule):
     """Clipped PPO + value loss over all groups from a single recurrent policy forward.
 
     Args:
@@ -190,7 +190,7 @@ class PPOLoss(LossModule):
                 leaves.append(k.value_target)
             keys += [(g, leaf) for leaf in leaves]  # the critic reads these actions / messages too
         keys.append(k.mask)
-        return list(dict.fromkeys(keys))
+        return [key for key in dict.fromkeys(keys) if key is not None]  # None: masking off
 
     @property
     def out_keys(self) -> list[str]:

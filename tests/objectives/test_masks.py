@@ -14,8 +14,9 @@ from batches import make_batch
 from loss_helpers import constant_heads, log_softmax
 from torchrl.modules import set_recurrent_mode
 
-from mixture.modules import make_discriminator, make_mim_decoder, make_policy
-from mixture.objectives import BCLoss, DiscriminatorLoss, MIMLoss
+from mixture.errors import InputError
+from mixture.modules import make_critic, make_discriminator, make_mim_decoder, make_policy
+from mixture.objectives import BCLoss, DiscriminatorLoss, MIMLoss, MixTURELoss
 
 H = 8
 BIAS = {"perception": [0.0, 1.0, -1.0, 0.5, 2.0], "action": [1.0, 0.0, 0.0, -2.0, 0.3, 0.1]}
@@ -87,3 +88,53 @@ def test_discriminator_ignores_masked_samples(fc_spec, kind):
     expected = mean_bce(exp, 1) + mean_bce(pol, 0)
     out = DiscriminatorLoss(d)(pol, exp)
     assert out["loss_discriminator"].item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_torchrl_loss_mask_key_names_the_mask_or_turns_it_off(fc_spec):
+    """TorchRL's ``LossModule.loss_mask_key``: a NestedKey reads the mask there, ``None`` counts every step
+    (the padding too), ``"auto"`` is the default ``("collector", "mask")``; a bad value is refused."""
+    policy = make_policy(fc_spec, H, "attention")
+    constant_heads(policy, BIAS)
+    demo = make_batch(fc_spec, (2, 4), H, training=False)
+    del demo["perception", "rhs"], demo["action", "rhs"]
+
+    def nll(mask):  # a plain-Python mean of -log p over the steps mask selects, summed over agents
+        total = 0.0
+        for g, n in fc_spec.teams.items():
+            logp = log_softmax(BIAS[g])
+            for i in range(n):
+                acts = demo[g, "action"][..., i][mask].tolist()
+                total += -sum(logp[a] for a in acts) / len(acts)
+        return total
+
+    for g in fc_spec.groups:
+        worst = min(range(len(BIAS[g])), key=lambda a: BIAS[g][a])
+        demo[g, "action"][~MASK] = worst
+    loss = BCLoss(policy)
+    assert loss.loss_mask_key == ("collector", "mask")
+    demo["my", "valid"] = MASK
+    loss.loss_mask_key = ("my", "valid")
+    assert loss.tensor_keys.mask == ("my", "valid") and ("my", "valid") in loss.in_keys
+    assert loss(demo)["loss_bc"].item() == pytest.approx(nll(MASK), rel=1e-5)
+    demo["collector", "mask"] = MASK
+    loss.loss_mask_key = None
+    assert None not in loss.in_keys and loss.loss_mask_key is None
+    assert nll(torch.ones_like(MASK)) != pytest.approx(nll(MASK), rel=1e-3)
+    assert loss(demo)["loss_bc"].item() == pytest.approx(nll(torch.ones_like(MASK)), rel=1e-5)
+    loss.loss_mask_key = "auto"
+    assert loss.loss_mask_key == ("collector", "mask")
+    assert loss(demo)["loss_bc"].item() == pytest.approx(nll(MASK), rel=1e-5)
+    with pytest.raises(InputError, match="loss_mask_key must be 'auto', None or a NestedKey"):
+        loss.loss_mask_key = 3
+
+
+def test_loss_mask_key_reaches_every_term_of_mixture_loss(fc_spec):
+    policy, critic = make_policy(fc_spec, H, "attention"), make_critic(fc_spec, H, shuffle=False)
+    loss = MixTURELoss(policy, critic, make_discriminator(fc_spec, "mixed", shuffle=False),
+                       make_mim_decoder(fc_spec, H, "mlp"), bc_coef=0.3, own_fire_coef=1.0)
+    terms = [loss.ppo, loss.bc, loss.mim, loss.disc, loss.own_fire]
+    loss.loss_mask_key = "valid"
+    assert all(t.tensor_keys.mask == "valid" for t in [loss, *terms])
+    loss.loss_mask_key = None
+    assert all(t.tensor_keys.mask is None and t.loss_mask_key is None for t in [loss, *terms])
+    assert None not in loss.in_keys and all(None not in t.in_keys for t in terms)

@@ -3,7 +3,8 @@
 ``loss_discriminator = BCE(D(expert), 1) + BCE(D(policy), 0)`` with logits, each term the mean over all
 samples and all agents (the per-agent predictions of every group are pooled before the mean, as the
 original). Optional WGAN-GP style gradient penalty ``gp_coef * mean((||grad_x D(x_hat)|| - 1)^2)`` on
-inputs interpolated between expert and policy samples.
+inputs interpolated between expert and policy samples (valid steps only: padded ones, mask False, are
+left out), one interpolation weight per pair of samples.
 
 The discriminator is feed-forward: any batch shape works (flat transitions or ``[B, T]`` segments).
 Expert samples are read from ``tensordict["expert"]`` (same batch as the policy samples) or given as the
@@ -124,27 +125,45 @@ class DiscriminatorLoss(LossMaskKey, LossModule):
             "d_policy": _mean(torch.sigmoid(z_pol.detach()), w_pol),
         }
         if self.gp_coef > 0:
-            out["loss_gradient_penalty"] = self.gp_coef * self._gradient_penalty(f_exp, f_pol)
+            m_exp, m_pol = read_mask(expert, self.tensor_keys.mask), read_mask(policy, self.tensor_keys.mask)
+            out["loss_gradient_penalty"] = self.gp_coef * self._gradient_penalty(f_exp, f_pol, m_exp, m_pol)
         return out
 
+    @staticmethod
+    def _valid_first(f: torch.Tensor, mask: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Features ``[*B, n, F]`` as rows ``[R, n, F]``, the valid ones first (a stable gather, no boolean
+        indexing: a seed group's vmap runs it too), and the rows' validity ``[R]``."""
+        rows = f.reshape(-1, *f.shape[-2:]).detach()
+        if mask is None:
+            return rows, torch.ones(rows.shape[0], dtype=torch.bool, device=rows.device)
+        valid = mask.reshape(-1)
+        order = torch.argsort((~valid).to(torch.uint8), stable=True)
+        return rows[order], valid[order]
+
     def _gradient_penalty(
-        self, f_exp: dict[str, torch.Tensor], f_pol: dict[str, torch.Tensor]
+        self, f_exp: dict[str, torch.Tensor], f_pol: dict[str, torch.Tensor],
+        m_exp: torch.Tensor | None = None, m_pol: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        mixed = {}
+        """``mean((||grad D(x_hat)|| - 1)^2)`` over interpolates of valid expert and policy rows: padded
+        steps (mask False) pair with nothing, so their garbage features never enter the penalty."""
+        mixed, weight, eps = {}, None, None
         for k in f_exp:
-            a = f_exp[k].reshape(-1, *f_exp[k].shape[-2:]).detach()
-            b = f_pol[k].reshape(-1, *f_pol[k].shape[-2:]).detach()
+            a, va = self._valid_first(f_exp[k], m_exp)
+            b, vb = self._valid_first(f_pol[k], m_pol)
             m = min(a.shape[0], b.shape[0])
-            eps = uniform(m, 1, 1, dtype=a.dtype, device=a.device)
+            if eps is None:  # one weight per (expert, policy) pair of samples, shared by its classes
+                eps = uniform(m, 1, 1, dtype=a.dtype, device=a.device)
             mixed[k] = (eps * a[:m] + (1 - eps) * b[:m]).requires_grad_(True)
+            weight = (va[:m] & vb[:m]).to(a.dtype)  # the same rows for every class
         d = self.discriminator
         if d.kind == "centralized":  # one logit per sample (logits() broadcasts it to every agent)
             total = d.nets["_joint"](mixed["_joint"]).sum()
         else:
             total = sum(v.sum() for v in d.logits(mixed).values())
         grads = torch.autograd.grad(total, list(mixed.values()), create_graph=True)
-        norms = torch.cat([gr.norm(dim=-1).reshape(-1) for gr in grads])
-        return ((norms - 1) ** 2).mean()
+        sq = torch.cat([((gr.norm(dim=-1) - 1) ** 2 * weight[:, None]).reshape(-1) for gr in grads])
+        count = sum(weight.sum() * gr.shape[-2] for gr in grads)
+        return sq.sum() / count.clamp_min(1)
 
     def forward(self, tensordict: TensorDictBase, expert: TensorDictBase | None = None) -> TensorDictBase:
         if expert is None:

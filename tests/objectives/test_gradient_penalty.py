@@ -42,3 +42,27 @@ def test_gradient_penalty_by_hand(fc_spec, kind):
     assert out["loss_gradient_penalty"].item() == pytest.approx(10.0 * expected, rel=1e-4)
     out["loss_gradient_penalty"].backward()  # differentiable: it reaches the first-layer weights
     assert all(net[0].weight.grad.abs().sum() > 0 for net in d.nets.values())
+
+
+@pytest.mark.parametrize("kind", ["decentralized", "centralized", "mixed"])
+def test_gradient_penalty_leaves_padded_steps_out(fc_spec, kind):
+    """Padded steps (mask False) hold garbage: the penalty of a masked [2, 4] batch is the penalty of its
+    5 valid steps alone, whatever the padding holds (an MLP's input gradient depends on the input)."""
+    mask = torch.tensor([[True, True, True, False], [True, True, False, False]])
+    torch.manual_seed(0)
+    loss = DiscriminatorLoss(make_discriminator(fc_spec, kind, shuffle=False), gp_coef=1.0)
+    pol = make_batch(fc_spec, (2, 4), training=False, seed=1)
+    exp = make_batch(fc_spec, (2, 4), training=False, seed=2)
+    torch.manual_seed(3)
+    alone = loss(pol[mask], exp[mask])["loss_gradient_penalty"]  # [5] rows, no mask
+    pol["collector", "mask"] = mask
+    exp["collector", "mask"] = mask
+    values = []
+    for garbage in (40.0, -25.0):
+        for g in fc_spec.groups:
+            pol[g, "observation"][~mask] = garbage
+            exp[g, "observation"][~mask] = -garbage
+        torch.manual_seed(3)  # the same interpolation weights
+        values.append(loss(pol, exp)["loss_gradient_penalty"])
+    assert values[0].item() == pytest.approx(alone.item(), rel=1e-5)
+    assert values[1].item() == pytest.approx(alone.item(), rel=1e-5)

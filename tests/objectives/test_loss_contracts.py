@@ -276,9 +276,9 @@ def test_gradient_penalty_at_the_interpolated_points_by_a_second_formula(fc_spec
     torch.manual_seed(3)
     f_exp, f_pol = d.features(exp), d.features(pol)
     sq = []
-    for g in f_exp:  # the order the loss draws its e in
+    e = torch.rand(4, 1, 1)  # one e per pair of samples, shared by the classes
+    for g in f_exp:
         a, b = f_exp[g][:4], f_pol[g][:4]
-        e = torch.rand(4, 1, 1)
         x = (e * a + (1 - e) * b).requires_grad_(True)
         (grad,) = torch.autograd.grad(d.nets[g](x).sum(), x)
         sq += ((grad.norm(dim=-1) - 1) ** 2).flatten().tolist()

@@ -346,6 +346,9 @@ def validate_study(s: Study, where: str | None = None) -> None:
         for name in (c.arm, *c.against):
             if name not in names:
                 raise InputError(f"{where}: claim ({c.kind}) names arm {name!r}; arms: {', '.join(names)}")
+        if c.arm in c.against or len(set(c.against)) < len(c.against):
+            raise InputError(f"{where}: claim ({c.kind}) on arm {c.arm!r}: against must name other arms, "
+                             f"each once; got {list(c.against)}")
         for p in c.presets:
             if p not in s.presets:
                 raise InputError(f"{where}: claim ({c.kind}) names preset {p!r}; presets: "

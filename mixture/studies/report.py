@@ -12,12 +12,13 @@ p < 0.025) agrees: with 2-3 seeds an arm the bootstrap alone is far too narrow.
 
 * **beats-all**: holds when every comparison is above 0, fails when any is below 0, otherwise inconclusive.
 * **competitive** (margin ``m``): holds when every comparison is above ``-m x`` the other arm's IQM (at most
-  ``m`` worse), fails when any is below it, else inconclusive.
+  ``m`` worse), fails when any is below it, else inconclusive. The bound moves with the other arm, so the CI
+  and the test are on ``(1 + m) x theirs - mine`` against 0 (both arms' spread counted).
 * **sample-efficiency**: per seed, the frames at which its curve first reaches the level ``1.1 x`` the claimed
-  arm's final IQM (a run that never does counts its whole budget, so a baseline that never gets there is
-  slower), read on the evaluations every compared run has (arms evaluated on grids of different spacing,
-  e.g. a ``--profile fast`` arm beside paper-profile ones, are compared on the coarser grid); ``d`` is on
-  those frames, judged as beats-all.
+  arm's final IQM (a run that never does counts the largest budget of the compared runs, so a baseline
+  that never gets there is slower, and two runs that never do tie), read on the evaluations every compared
+  run has (arms evaluated on grids of different spacing, e.g. a ``--profile fast`` arm beside paper-profile
+  ones, are compared on the coarser grid); ``d`` is on those frames, judged as beats-all.
 """
 
 from __future__ import annotations
@@ -128,15 +129,20 @@ def load_recorded(out: Path) -> list[Study]:
 
 
 # ---------------------------------------------------------------------------------------------- verdicts
-def frames_to_level(run: RunResult, level: float, grid: np.ndarray | None = None) -> float:
-    """Frames at the first evaluation at or below ``level`` (the run's last frames if none is), reading only
-    the evaluations at ``grid``'s frames when given (the frames every compared run was evaluated at)."""
+def frames_to_level(run: RunResult, level: float, grid: np.ndarray | None = None,
+                    censor: float | None = None) -> float:
+    """Frames at the first evaluation at or below ``level``, reading only the evaluations at ``grid``'s
+    frames when given (the frames every compared run was evaluated at). A run that never gets there counts
+    ``censor`` (default: its last frames): the compared runs share one such value, so two runs that both
+    never reach the level tie, whatever their budgets' rounding."""
     frames, values = run.frames, run.values
     if grid is not None:
         keep = np.isin(frames, grid)
         frames, values = frames[keep], values[keep]
     hit = np.flatnonzero(values <= level)
-    return float(frames[hit[0]]) if hit.size else float(run.frames[-1])
+    if hit.size:
+        return float(frames[hit[0]])
+    return float(run.frames[-1]) if censor is None else float(censor)
 
 
 def common_grid(runs: list[RunResult]) -> np.ndarray:
@@ -173,8 +179,9 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
         if claim.kind == "sample-efficiency":
             level = LEVEL_FACTOR * iqm([r.final for r in mine])
             grid = common_grid(mine + theirs)
-            a = [frames_to_level(r, level, grid) for r in theirs]
-            b = [frames_to_level(r, level, grid) for r in mine]
+            censor = max(float(r.frames[-1]) for r in mine + theirs)  # "not within the budget", for all
+            a = [frames_to_level(r, level, grid, censor) for r in theirs]
+            b = [frames_to_level(r, level, grid, censor) for r in mine]
             d, lo, hi = iqm_diff_ci(a, b)
             unit = "frames"
             what = f"frames to reach {level:.2f}: {iqm(b):,.0f} vs {iqm(a):,.0f}"
@@ -188,17 +195,27 @@ def judge(claim: Claim, study: Study, runs: dict, preset: str) -> dict:
             unit = "steps"
             what = f"final {iqm(b):.2f} vs {iqm(a):.2f}"
             fmt = "{:+.2f}"
-        bound = -claim.margin * iqm(a) if claim.kind == "competitive" else 0.0
-        p = welch_p(a, b, bound)
-        v = _verdict(lo, hi, p, bound)
+        if claim.kind == "competitive":  # at most m worse: (1 + m) x theirs - mine > 0, both arms' spread
+            bound = -claim.margin * iqm(a)  # (scaled by 1 + m on their side) in the CI and the test
+            scaled = [(1 + claim.margin) * x for x in a]
+            _, lo_t, hi_t = iqm_diff_ci(scaled, b)
+            p = welch_p(scaled, b, 0.0)
+            v = _verdict(lo_t, hi_t, p, 0.0)
+            test = (f", bound {bound:+.2f} ({claim.margin:.0%} of {iqm(a):.2f}; (1 + {claim.margin:g}) x "
+                    f"theirs - mine [{lo_t:+.2f}, {hi_t:+.2f}])")
+        else:
+            p = welch_p(a, b, 0.0)
+            v = _verdict(lo, hi, p, 0.0)
+            test = ""
         verdicts.append(v)
         note = ""
         cap = _cap(preset)
         if min(iqm([r.final for r in rs]) for rs in (mine, theirs)) >= CAP_FRACTION * cap:
             note = f" (neither learned: both within {1 - CAP_FRACTION:.0%} of the {cap}-step cap)"
-        welch = f"Welch p {min(p):.3f}" if np.isfinite(min(p)) else "Welch p n/a"
-        details.append(f"{other}: {what}, d = {fmt.format(d)} {unit} [{fmt.format(lo)}, {fmt.format(hi)}], "
-                       f"{welch} -> {v}{note}")
+        side = "above" if p[0] <= p[1] else "below"
+        welch = f"Welch p {min(p):.3f} ({side})" if np.isfinite(min(p)) else "Welch p n/a"
+        details.append(f"{other}: {what}, d = {fmt.format(d)} {unit} [{fmt.format(lo)}, {fmt.format(hi)}]"
+                       f"{test}, {welch} -> {v}{note}")
     if not verdicts:
         return {"verdict": "not applicable", "details": details}
     if "missing" in verdicts:
@@ -313,7 +330,9 @@ def report(out: str | Path, dest: str | Path | None = None, studies: list[Study]
     lines = [f"# Study report: {out}", "",
              "Final steps to finish (lower is better): IQM across finished seeds [95 % percentile-bootstrap "
              "CI]. "
-             "Verdicts read the 95 % CI of the IQM difference (mixture.studies.report).", ""]
+             "A comparison passes its bound only when the 95 % bootstrap CI of the IQM difference and a "
+             "one-sided Welch t-test (p < 0.025; \"above\" / \"below\": the side of the bound it tests) "
+             "agree (mixture.studies.report).", ""]
     all_runs: list[RunResult] = []
     figures: dict[str, list[Study]] = defaultdict(list)
     runs_by_study = {}
@@ -328,10 +347,16 @@ def report(out: str | Path, dest: str | Path | None = None, studies: list[Study]
         all_runs += [r for rs in runs.values() for r in rs]
         arms = study.arms
         per = {}
-        for preset in study.presets:
-            cfg = trial_config(study, preset, study.arms[0], study.seeds[0], out)
-            per.setdefault(total_iterations(cfg) * cfg.frames_per_batch, []).append(preset)
-        budget = "; ".join(f"{f:,} frames ({', '.join(ps)})" for f, ps in per.items())
+        for preset in study.presets:  # each online arm's env frames (offline arms have none)
+            by_frames: dict[int, list[str]] = {}
+            for a in study.arms:
+                if get_algorithm(a.algo).ppo:
+                    cfg = trial_config(study, preset, a, study.seeds[0], out)
+                    by_frames.setdefault(total_iterations(cfg) * cfg.frames_per_batch, []).append(a.name)
+            key = (f"{next(iter(by_frames), 0):,} frames" if len(by_frames) <= 1 else " / ".join(
+                f"{f:,} frames ({', '.join(names)})" for f, names in by_frames.items()))
+            per.setdefault(key, []).append(preset)
+        budget = "; ".join(f"{k} ({', '.join(ps)})" for k, ps in per.items())
         fast = [p for p in study.presets if study.profile_of(p) == "fast"]
         if study.profiles:  # presets at different profiles
             by = defaultdict(list)

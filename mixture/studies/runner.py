@@ -80,6 +80,7 @@ def check_same_run(cfg, run_dir: Path) -> None:
 
     path = run_dir / "config.json"
     if not path.exists():
+        _check_summary_only(cfg, run_dir)
         return
     saved = identity(TrainConfig.from_json(path.read_text()))
     want = identity(cfg)
@@ -87,6 +88,26 @@ def check_same_run(cfg, run_dir: Path) -> None:
     if diff:
         raise InputError(f"{run_dir} holds a run of another configuration: {'; '.join(diff)}. Choose another "
                          f"--out, or remove that directory to retrain it")
+
+
+def _check_summary_only(cfg, run_dir: Path) -> None:
+    """A run kept as its summary alone (no config.json: e.g. one restored from a report's CSVs): what the
+    summary records (preset, algorithm, seed, iterations, env frames) must be what ``cfg`` would run."""
+    from mixture.algorithms import get_algorithm
+
+    try:
+        saved = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return
+    total = total_iterations(cfg)
+    want = {"env": cfg.env, "algo": cfg.algo, "seed": cfg.seed, "iterations": total}
+    if get_algorithm(cfg.algo).ppo:
+        want["frames"] = total * cfg.frames_per_batch
+    diff = [f"{k} {saved[k]!r} (wanted {v!r})" for k, v in want.items() if k in saved and saved[k] != v]
+    if diff:
+        raise InputError(f"{run_dir} holds a run of another configuration (read from its summary.json; it "
+                         f"has no config.json): {'; '.join(diff)}. Choose another --out, or remove that "
+                         f"directory to retrain it")
 
 
 def run_done(cfg, run_dir: Path) -> bool:
@@ -197,8 +218,9 @@ def select(study: Study, *, seeds=None, presets=None, arms=None, profile=None, f
             study.arm(a)  # names the arms on a typo
         changes["arms"] = tuple(a for a in study.arms if a.name in arms)
         kept = set(arms)
+        every = {a.name for a in study.arms}  # a claim against "every other arm" needs them all
         changes["claims"] = tuple(c for c in changes.get("claims", study.claims)
-                                  if c.arm in kept and all(x in kept for x in c.against))
+                                  if c.arm in kept and all(x in kept for x in (c.against or every)))
     if profile:  # the one profile of every selected preset
         changes["profile"] = profile
         changes["profiles"] = {}

@@ -133,9 +133,9 @@ def test_report_tables_and_verdicts(tmp_path):
                         # twin - ours = 10.6 - 11.0, its CI inside [10.5 - 12, 10.7 - 10] = [-1.5, 0.7]:
                         # it contains 0
                         "ours beats twin": "inconclusive",
-                        # ours - twin >= 10.0 - 10.7 = -0.7 on every resample, above -10 % x 11.0 = -1.1:
-                        # the bootstrap alone would say holds; Welch's t = (0.4 + 1.1) / sqrt(1/3 + 0.01/3)
-                        # = 2.585 on 2.04 degrees of freedom gives p = 0.061 > 0.025: not shown with 3 seeds
+                        # 1.1 x ours - twin >= 11.0 - 10.7 = +0.3 on every resample: the bootstrap alone
+                        # would say holds; Welch's t on 1.1 x ours = [11, 12.1, 13.2] against twin is
+                        # 1.5 / sqrt(1.21/3 + 0.01/3) = 2.35: p > 0.025, not shown with 3 seeds
                         "twin competitive": "inconclusive",
                         # every seed: 2000 vs 3000 frames to reach 1.1 x ours' final 11.0 = 12.1
                         "ours faster": "holds"}
@@ -411,3 +411,79 @@ def test_compute_hours_counts_a_solo_seed_beside_a_group_in_one_arm_directory(tm
     runs = collect(study, tmp_path)
     assert [r.group for r in runs[("fc-5x5", "ours")]] == [(), (1, 2), (1, 2)]
     assert compute_hours(runs) == pytest.approx((60 + 120) / 3600)
+
+
+def test_a_competitive_claim_tests_the_bound_with_both_arms_spread(tmp_path):
+    """"At most 10 % worse" is ``1.1 x theirs - mine > 0``: the other arm's spread scaled by 1.1 counts in
+    Welch's test (p printed), not a bound fixed at -0.1 x their IQM."""
+    from scipy import stats as sps
+
+    claims = (Claim("competitive", "twin", ("ours",), margin=0.1, text="twin competitive"),)
+    study = _study(claims)
+    ours, twin = [10.0, 10.4, 11.6], [10.9, 11.0, 11.4]
+    for seed in range(3):
+        fake_run(tmp_path, study, "fc-5x5", "ours", seed, [40.0, 30.0, 20.0, ours[seed]])
+        fake_run(tmp_path, study, "fc-5x5", "twin", seed, [40.0, 30.0, 20.0, twin[seed]])
+    (claim,) = report(tmp_path, tmp_path / "rep", [study], plots=False)["claims"]
+    want = sps.ttest_ind([1.1 * x for x in ours], twin, equal_var=False, alternative="greater").pvalue
+    fixed = sps.ttest_ind([x + 0.1 * np.mean(ours) for x in ours], twin, equal_var=False,
+                          alternative="greater").pvalue  # the bound taken as a constant
+    assert f"{fixed:.3f}" != f"{want:.3f}"
+    assert f"Welch p {want:.3f} (above)" in claim["details"][0], claim["details"]
+    assert "bound -1.07 (10% of 10.67" in claim["details"][0]
+
+
+def test_sample_efficiency_two_arms_that_never_reach_the_level_tie_whatever_their_budgets(tmp_path):
+    """Budgets rounded differently (1,015,808 vs 1,003,520 frames for --frames 1000000): runs that never reach
+    the level all count one value, so neither arm is faster, rather than an exact 'difference' of 12,288."""
+    from mixture.studies.report import RunResult, judge
+
+    study = _study((Claim("sample-efficiency", "ours", ("base",)),))
+    frames = np.array([0.0, 500_000.0])
+
+    def run(arm, seed, last, values):
+        return RunResult("fc-5x5", arm, seed, np.append(frames, last), np.asarray(values), values[-1], 0.0,
+                         1.0)
+
+    runs = {("fc-5x5", "ours"): [run("ours", s, 1_015_808.0, [80.0, 60.0, 30.0 + s]) for s in range(3)],
+            ("fc-5x5", "base"): [run("base", s, 1_003_520.0, [80.0, 79.0, 79.0]) for s in range(3)]}
+    out = judge(study.claims[0], study, runs, "fc-5x5")
+    assert out["verdict"] == "inconclusive", out
+    assert "1,015,808 vs 1,015,808" in out["details"][0]
+
+
+def test_report_with_some_arms_drops_claims_against_every_other_arm(tmp_path):
+    """A claim with the default ``against`` (every other arm) judged on a subset of arms would read as the
+    full claim; --arms drops it, as it drops a claim naming a deselected arm."""
+    claims = (Claim("beats-all", "ours", text="ours beats all"), Claim("beats-all", "ours", ("base",)))
+    study = _study(claims)
+    sub = select(study, arms=["ours", "base"])
+    assert [c.against for c in sub.claims] == [("base",)]
+    assert [c.text for c in select(study, arms=["ours", "base", "twin"]).claims][0] == "ours beats all"
+
+
+def test_a_claim_against_its_own_arm_is_refused():
+    from mixture.studies.registry import validate_study
+
+    for against in (("ours",), ("base", "base")):
+        with pytest.raises(InputError, match="against must name other arms, each once"):
+            validate_study(_study((Claim("competitive", "ours", against, margin=0.1),)))
+
+
+def test_a_run_kept_as_its_summary_alone_is_checked_against_the_study(tmp_path):
+    """A run restored without its config.json (e.g. rebuilt from a report's CSVs) counts only when what its
+    summary records (preset, algorithm, seed, iterations, frames) is the study's."""
+    study = _study()
+    for seed in range(3):
+        d = fake_run(tmp_path, study, "fc-5x5", "ours", seed, [40, 30, 20, 10.0 + seed])
+        (d / "config.json").unlink()
+        s = json.loads((d / "summary.json").read_text())
+        s["frames"] = 3 * 1024  # 3 iterations of 1,024 frames
+        if seed == 2:
+            s["iterations"] = 5  # finished at a longer budget: run_done alone (>=) would count it
+        (d / "summary.json").write_text(json.dumps(s))
+    res = report(tmp_path, tmp_path / "rep", [study], plots=False)
+    assert res["tables"]["synthetic"][("fc-5x5", "ours")] == pytest.approx((10.5, 10.0, 11.0, 2))
+    (why,) = res["left_out"]["synthetic"]
+    assert why.startswith("fc-5x5/ours seed 2: ") and "iterations 5 (wanted 3)" in why
+    assert "read from its summary.json" in why

@@ -197,38 +197,8 @@ def config_from_args(args):
     return cfg, out
 
 
-def check_out_dir(out: Path, seeds: list[int] | None, resume: bool) -> None:
-    """Refuse an ``--out`` whose files a run of this kind would overwrite: a run (solo or group) without
-    ``--resume``, a group's directory for a solo run, a solo run's for a group, or a member directory
-    ``OUT/seed_<k>`` whose checkpoint is a solo run's, for a group that has no checkpoint yet."""
-    group_ckpt = out / "checkpoints" / "group.pt"
-    again = f"{out} already holds a run; pass --resume to continue it or choose another --out"
-    if seeds is None:
-        if group_ckpt.exists() or any(out.glob("seed_*/config.json")):
-            raise InputError(f"{out} holds a group of seeds (mixture train --seeds ...): a solo run there "
-                             "would overwrite its summary.json and hide its seeds; resume the group with its "
-                             "--seeds or choose another --out")
-        if (out / "checkpoints" / "last.pt").exists() and not resume:
-            raise InputError(again)
-        return
-    if (out / "config.json").exists() or (out / "checkpoints" / "last.pt").exists():
-        raise InputError(f"{out} holds a solo run: a group of seeds there would overwrite its summary.json; "
-                         f"choose another --out")
-    if group_ckpt.exists():
-        if not resume:
-            raise InputError(again)
-        return
-    from mixture.training.checkpoint import load_checkpoint
-
-    for s in seeds:
-        member = out / f"seed_{s}" / "checkpoints" / "last.pt"
-        if member.exists() and "group" not in load_checkpoint(member):
-            raise InputError(f"{member.parent.parent} holds a solo run (its checkpoints/last.pt) and {out} "
-                             "has no group checkpoint to resume: a new group would overwrite it; choose "
-                             "another --out")
-
-
 def cmd_train(args) -> int:
+    from mixture.training.checkpoint import check_out_dir
     from mixture.training.trainer import Trainer
 
     cfg, out = config_from_args(args)

@@ -311,9 +311,10 @@ def validate_study(s: Study, where: str | None = None) -> None:
         if a.algo not in list_algorithms():
             raise InputError(f"{where}: arm {a.name!r}: unknown algo {a.algo!r}; allowed: "
                              f"{', '.join(list_algorithms())}")
-    if not s.seeds or any(isinstance(x, bool) or not isinstance(x, int) for x in s.seeds) or (
+    if not s.seeds or any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in s.seeds) or (
             len(set(s.seeds)) != len(s.seeds)):
-        raise InputError(f"{where}: seeds must be distinct integers, at least one; got {list(s.seeds)}")
+        raise InputError(f"{where}: seeds must be distinct non-negative integers, at least one; got "
+                         f"{list(s.seeds)}")
     if s.frames is not None and (isinstance(s.frames, bool) or not isinstance(s.frames, int) or s.frames < 1):
         raise InputError(f"{where}: frames must be a positive integer or absent; got {s.frames!r}")
     if s.profile not in PROFILES:

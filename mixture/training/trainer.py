@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import os
 import time
 from pathlib import Path
@@ -54,7 +55,7 @@ from mixture.objectives import BCLoss, DiscriminatorLoss, MixTURELoss
 from mixture.objectives._utils import make_adam
 from mixture.objectives.own_fire import GROUP as OWN_FIRE_GROUP
 from mixture.objectives.own_fire import LABEL as OWN_FIRE_LABEL
-from mixture.training.checkpoint import atomic_save, atomic_write_text, load_checkpoint
+from mixture.training.checkpoint import atomic_save, atomic_write_text, check_out_dir, load_checkpoint
 from mixture.training.config import TrainConfig, fill_defaults
 from mixture.training.ensemble import (
     SeedEnsemble,
@@ -209,7 +210,11 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, out: str | os.PathLike, *, seeds=None,
                  demos: TensorDictBase | None = None, log=print, progress: bool = False):
         cfg = with_demo_env(fill_defaults(cfg))
-        self.seeds = [cfg.seed] if seeds is None else [int(s) for s in seeds]
+        seeds = [cfg.seed] if seeds is None else list(seeds)
+        bad = [s for s in seeds if isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0]
+        if bad:
+            raise InputError(f"seeds must be non-negative integers; got {bad[0]!r} in {seeds}")
+        self.seeds = [int(s) for s in seeds]
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise InputError(f"seeds must be distinct integers, at least one; got {self.seeds}")
         self.S = S = len(self.seeds)
@@ -437,17 +442,23 @@ class Trainer:
         keys = [key for key in out.keys() if key.startswith("loss_")]
         if not keys or bool(torch.isfinite(torch.stack([out.get(key) for key in keys])).all()):
             return
-        for k in range(self.S):
-            bad = [key for key in keys if not torch.isfinite(out.get(key)[k]).all()]
-            if bad:
-                raise self._nonfinite(", ".join(bad), where, k)
+        bad = {k: [key for key in keys if not torch.isfinite(out.get(key)[k]).all()] for k in range(self.S)}
+        bad = {k: v for k, v in bad.items() if v}
+        if bad:
+            raise self._nonfinite(", ".join(dict.fromkeys(key for v in bad.values() for key in v)), where,
+                                  list(bad))
 
-    def _nonfinite(self, what: str, where: str, k: int = 0) -> NonFiniteLossError:
-        seed = f"seed {self.seeds[k]}: " if self.S > 1 else ""
+    def _nonfinite(self, what: str, where: str, ks: list[int] | None = None) -> NonFiniteLossError:
+        """The error for a non-finite ``what`` in seeds ``ks`` (indices; every one is named)."""
+        ks = ks or [0]
+        seed = (f"seed{'s' if len(ks) > 1 else ''} {', '.join(str(self.seeds[k]) for k in ks)}: "
+                if self.S > 1 else "")
         ck = self.out / "checkpoints" if self.S == 1 else self.out / "checkpoints" / "group.pt"
         return NonFiniteLossError(
             f"{seed}non-finite {what} at iteration {self.iteration + 1} ({where}); stopping. The last good "
-            f"checkpoint is kept in {ck} (lower --lr, or check the demos).")
+            f"checkpoint is kept in {ck}, but --resume replays this iteration with the same configuration "
+            f"(it cannot change lr): start again in another --out with a lower --lr (or "
+            f"--discriminator-lr), or check the demos.")
 
     def _step(self, total: torch.Tensor, where: str = "policy update") -> torch.Tensor:
         """``total`` ``[S]``: backward, clip (each seed by its own norm), Adam step; a non-finite gradient
@@ -463,9 +474,21 @@ class Trainer:
             norms = torch.nn.utils.get_total_norm(grads).reshape(1)
         finite = torch.isfinite(norms)
         if not bool(finite.all()):
-            raise self._nonfinite("gradient norm", where, int((~finite).nonzero()[0]))
+            raise self._nonfinite("gradient norm", where, (~finite).nonzero().flatten().tolist())
         self.optim.step()
         return norms.detach()
+
+    def _check_disc_grads(self) -> None:
+        """A non-finite discriminator gradient stops the run before the discriminator's Adam step (per seed:
+        one seed's gradient never decides for another's)."""
+        params = [p for group in self.disc_optim.param_groups for p in group["params"]]
+        if self.ensemble is not None:
+            norms = self.ensemble.clip_grad_norms(params, None)
+        else:
+            norms = torch.nn.utils.get_total_norm([p.grad for p in params if p.grad is not None]).reshape(1)
+        finite = torch.isfinite(norms)
+        if not bool(finite.all()):
+            raise self._nonfinite("gradient norm", "discriminator", (~finite).nonzero().flatten().tolist())
 
     def _check_weights(self) -> None:
         """Refuse to go on (and to checkpoint) with a non-finite weight anywhere in the loss."""
@@ -473,11 +496,12 @@ class Trainer:
             named = [(n, p.unsqueeze(0)) for n, p in self.loss.named_parameters()]
         else:
             named = [(n, v) for n, v in self.ensemble.tensors().items() if isinstance(v, torch.nn.Parameter)]
-        for k in range(self.S):
-            bad = [n for n, p in named if not torch.isfinite(p[k]).all()]
-            if bad:
-                raise self._nonfinite(f"weights {', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''}",
-                                      "after the update", k)
+        bad = {k: [n for n, p in named if not torch.isfinite(p[k]).all()] for k in range(self.S)}
+        bad = {k: v for k, v in bad.items() if v}
+        if bad:
+            names = list(dict.fromkeys(n for v in bad.values() for n in v))
+            raise self._nonfinite(f"weights {', '.join(names[:3])}{' ...' if len(names) > 3 else ''}",
+                                  "after the update", list(bad))
 
     @staticmethod
     def _accumulate(stats: dict, out: TensorDictBase, divisor: int = 1) -> None:
@@ -525,6 +549,7 @@ class Trainer:
             self._check(out, "discriminator")
             self.disc_optim.zero_grad(set_to_none=True)
             out["loss_discriminator"].sum().backward()
+            self._check_disc_grads()
             self.disc_optim.step()
             self._accumulate(stats, out.select(*(k for k in ("loss_discriminator", "d_expert", "d_policy")
                                                  if k in out.keys())), max(n, 1))
@@ -856,6 +881,7 @@ class Trainer:
     def run(self, resume: bool = False) -> dict:
         """Train to the end of the budget (continuing a killed run with ``resume=True``); returns the
         summary also written to ``summary.json`` (a group's: ``out/summary.json``)."""
+        check_out_dir(self.out, self.seeds if self.S > 1 else None, resume=True, same_seeds=False)  # kinds
         for d in self.dirs:
             d.mkdir(parents=True, exist_ok=True)
         resumed = resume and self.resume()  # refuses another config before config.json is touched

@@ -487,3 +487,10 @@ def test_a_run_kept_as_its_summary_alone_is_checked_against_the_study(tmp_path):
     (why,) = res["left_out"]["synthetic"]
     assert why.startswith("fc-5x5/ours seed 2: ") and "iterations 5 (wanted 3)" in why
     assert "read from its summary.json" in why
+
+
+def test_a_study_with_a_negative_seed_is_refused():
+    from mixture.studies.registry import validate_study
+
+    with pytest.raises(InputError, match="seeds must be distinct non-negative integers"):
+        validate_study(dataclasses.replace(_study(), seeds=(0, -1)))

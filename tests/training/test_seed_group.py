@@ -213,3 +213,55 @@ def test_block_seeding_gives_each_block_its_solo_episodes():
             assert torch.equal(td[g, "observation"][3 * k : 3 * k + 3], ref[g, "observation"])
     with pytest.raises(InputError, match="num_envs=6 is not divisible into 4 blocks"):
         env.set_block_seeds([0, 1, 2, 3])
+
+
+def test_every_seed_at_fault_is_named_and_the_discriminator_gradient_is_checked_before_its_step(tmp_path):
+    """Two of three seeds with a NaN discriminator gradient: the run stops in the discriminator's update
+    (before its Adam step writes NaN weights), naming both seeds."""
+    cfg = make_config("fc-5x5", "mixture", seed=0, **(SMALL | {"iterations": 3}))
+    tr = Trainer(cfg, tmp_path / "run", seeds=[0, 5, 9])
+    weight = next(p for p in tr.disc_params if p.dim() == 3)
+    before = weight.detach().clone()
+
+    def poison(grad):
+        if tr.iteration >= 1:
+            grad = grad.clone()
+            grad[1:] = float("nan")
+        return grad
+
+    weight.register_hook(poison)
+    with pytest.raises(NonFiniteLossError, match=r"seeds 5, 9: non-finite gradient norm at iteration 2 "
+                                                 r"\(discriminator\).*another --out with a lower --lr"):
+        tr.run()
+    assert torch.isfinite(weight).all() and not torch.equal(weight.detach(), before)
+
+
+@pytest.mark.parametrize("seeds", [[0, -1], [0, 1.7], [0, True]])
+def test_every_seed_of_a_group_is_a_non_negative_integer(tmp_path, seeds):
+    cfg = make_config("pp-5x5", "mixture", seed=0, **SMALL)
+    with pytest.raises(InputError, match="seeds must be non-negative integers"):
+        Trainer(cfg, tmp_path / "run", seeds=seeds)
+
+
+def test_the_python_api_refuses_a_group_over_a_solo_run_and_the_reverse(tmp_path):
+    cfg = make_config("pp-5x5", "mixture", seed=0, **(SMALL | {"iterations": 1}))
+    Trainer(cfg, tmp_path / "solo").run()
+    with pytest.raises(InputError, match="holds a solo run"):
+        Trainer(cfg, tmp_path / "solo", seeds=[0, 1]).run(resume=True)
+    Trainer(cfg, tmp_path / "group", seeds=[0, 1]).run()
+    with pytest.raises(InputError, match="holds a group of seeds"):
+        Trainer(cfg, tmp_path / "group").run(resume=True)
+    assert "seeds" in json.loads((tmp_path / "group" / "summary.json").read_text())  # untouched
+    assert "seeds" not in json.loads((tmp_path / "solo" / "summary.json").read_text())
+
+
+def test_the_cli_names_the_seeds_a_group_directory_holds(tmp_path, capsys):
+    out = tmp_path / "g"
+    argv = ["train", "--env", "pp-5x5", "--iterations", "1", "--num-envs", "8", "--frames-per-batch", "128",
+            "--segments-per-minibatch", "4", "--eval-episodes", "4", "--demo-timesteps", "300", "--out",
+            str(out), "--no-progress", "--seeds"]
+    assert main(argv + ["0", "1", "2"]) == 0
+    capsys.readouterr()
+    assert main(argv + ["0", "2", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "holds a group of seeds [0, 1, 2], not [0, 2]: resume it with --seeds 0 1 2" in err

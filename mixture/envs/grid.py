@@ -17,6 +17,8 @@ Every step is pure torch over all envs and agents: there is no Python loop over 
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -46,6 +48,25 @@ ACTION_DY = (-1, 0, 1, 0, 0, 0)
 STAY, SPECIAL = 4, 5
 
 
+def _float32(fn):
+    """Run ``fn`` with float32 as torch's default dtype: the env's floats (observations, rewards, state and
+    their specs) are float32 whatever the caller set (``torch.set_default_dtype(torch.float64)`` would give
+    float64 specs beside float32 data, and mixed-dtype writes)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        prev = torch.get_default_dtype()
+        if prev is torch.float32:
+            return fn(*args, **kwargs)
+        torch.set_default_dtype(torch.float32)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            torch.set_default_dtype(prev)
+
+    return wrapper
+
+
 class GridEnv(EnvBase):
     """Base class of the batched grid worlds. See the module docstring for the state layout.
 
@@ -69,9 +90,18 @@ class GridEnv(EnvBase):
         else:
             super().__setattr__(name, value)
 
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        for name in ("__init__", "_reset", "_step"):  # a subclass's own, float32 as the base class's
+            if name in cls.__dict__:
+                setattr(cls, name, _float32(cls.__dict__[name]))
+
+    @_float32
     def __init__(self, config: EnvConfig, num_envs: int = 1, device="cpu", seed: int | None = None):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise InputError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if device is None:  # TorchRL's EnvBase default
+            device = "cpu"
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.config = config
         self.num_envs = B = num_envs
@@ -558,7 +588,22 @@ class GridEnv(EnvBase):
         return _tensordict(out, torch.Size((R,)), dev)
 
     # ------------------------------------------------------------------ reset / step
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDict:
+    @_float32
+    def _reset(self, tensordict: TensorDictBase | None = None, seed: int | None = None,
+               **kwargs) -> TensorDict:
+        """Reset the envs ``tensordict["_reset"]`` marks (all without it). ``seed`` (Gymnasium's
+        ``reset(seed=...)``, which TorchRL passes on): reseed every env as ``set_seed(seed)`` does, then
+        reset them all."""
+        kwargs.pop("set_state", None)  # TorchRL's deterministic-reset flag: these envs never set a state
+        if kwargs:
+            raise InputError(f"reset() got unknown arguments {sorted(kwargs)}; allowed: seed")
+        if seed is not None:
+            if tensordict is not None and "_reset" in tensordict.keys() and not bool(
+                    tensordict.get("_reset").all()):
+                raise InputError("reset(seed=...) reseeds every env: it cannot reset only the envs of a "
+                                 "partial '_reset' mask")
+            self.set_seed(seed)
+            tensordict = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.num_envs)
             idx = mask.nonzero().squeeze(-1)
@@ -576,16 +621,19 @@ class GridEnv(EnvBase):
         if idx.numel() == self.num_envs:
             return self._output(None)
         # Partial reset: TorchRL keeps only the reset rows (``where(~_reset, ...)``), so compute just those
-        # and write them into a persistent buffer (never handed out: TorchRL copies from it).
+        # and write them into a persistent buffer, handed out as a shallow copy (~8 us): a transform's
+        # ``_reset`` replaces entries of what it gets (CatFrames, FlattenObservation, DTypeCastTransform,
+        # UnsqueezeTransform), which must never reach the buffer.
         if self._reset_buffer is None:
             self._reset_buffer = self._output(None).clone().zero_()
         self._reset_buffer[idx] = self._output(None, rows=idx)
-        return self._reset_buffer
+        return self._reset_buffer.copy()
 
     def _reset_envs(self, idx: torch.Tensor) -> None:
         """Place agents and targets in envs ``idx`` (1-D int64) and clear their episode state."""
         raise NotImplementedError
 
+    @_float32
     def _step(self, tensordict: TensorDictBase) -> TensorDict:
         actions = self._read_actions(tensordict)
         messages = self._read_actions(tensordict, "message") if self.comm_size else None

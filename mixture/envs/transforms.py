@@ -45,6 +45,7 @@ class JointMessageAction(Transform):
         super().__init__(in_keys=[], out_keys=[])
         self._groups = None if groups is None else list(groups)
         self._sizes: dict[str, tuple[int, int]] | None = None  # group -> (n_actions, comm_size)
+        self._shapes: dict[str, tuple[int, ...]] = {}  # group -> the base env's action shape [*B, n_g]
 
     def _message_sizes(self, action_spec: Composite) -> dict[str, tuple[int, int]]:
         """``{group: (n_actions, comm_size)}`` of the groups to fold, from the untransformed full action
@@ -66,7 +67,9 @@ class JointMessageAction(Transform):
         if self._sizes is None:
             if self.parent is None:
                 raise RuntimeError("JointMessageAction must be appended to an env before it is used")
-            self._sizes = self._message_sizes(self.parent.full_action_spec)
+            spec = self.parent.full_action_spec
+            self._sizes = self._message_sizes(spec)
+            self._shapes = {g: tuple(spec[g, "action"].shape) for g in self._sizes}  # [*B, n_g]
         return self._sizes
 
     def set_container(self, container) -> None:
@@ -89,6 +92,11 @@ class JointMessageAction(Transform):
             if joint is None:
                 raise KeyError(f"missing action {(g, 'action')!r} (the joint action-message index of group "
                                f"{g!r})")
+            want = self._shapes[g]
+            if tuple(joint.shape) != want:
+                raise InputError(f"{(g, 'action')!r} has shape {list(joint.shape)}; expected {list(want)} "
+                                 f"(num_envs, n_agents) of int64 joint indices in [0, {n_act * M - 1}] "
+                                 f"(action * {M} + message; one-hot joint actions are not accepted)")
             if joint.dtype.is_floating_point or joint.dtype == torch.bool:
                 raise InputError(f"{(g, 'action')!r} has dtype {joint.dtype}; expected int64 joint indices "
                                  f"in [0, {n_act * M - 1}]")

@@ -15,6 +15,7 @@ from torchrl.modules import MLP
 
 from mixture.envs import JointMessageAction, list_presets, make, to_pettingzoo
 from mixture.envs import pettingzoo as mpz
+from mixture.errors import InputError
 
 pytestmark = pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL")
 
@@ -269,3 +270,69 @@ def test_flat_state_recipe_feeds_an_mlp_critic():
     critic = MLP(in_features=env.observation_spec["state_flat"].shape[-1], out_features=1, num_cells=[16])
     rollout = env.rollout(5, break_when_any_done=False)
     assert critic(rollout["state_flat"]).shape == (2, 5, 1)
+
+
+# ---------------------------------------------------------------- transforms, reset(seed), dtype, device
+@pytest.mark.parametrize("transform", ["CatFrames", "FlattenObservation", "DTypeCastTransform", "Unsqueeze"])
+def test_transforms_that_replace_entries_survive_partial_resets(transform):
+    """A 2x2 map with one predator and 6 steps: episodes end at different times, so TorchRL resets some
+    envs only. A transform that replaces the entries of what ``_reset`` returns must not reach the env's
+    own buffer (each of these crashed at the next partial reset, or grew a dimension every reset)."""
+    from torchrl.envs import CatFrames, DTypeCastTransform, UnsqueezeTransform
+
+    make_t = {"CatFrames": lambda: CatFrames(N=4, dim=-1, in_keys=[("predator", "observation")],
+                                               reset_key="_reset"),
+              "FlattenObservation": lambda: FlattenObservation(-3, -1, in_keys=["state"]),
+              "DTypeCastTransform": lambda: DTypeCastTransform(torch.float32, torch.float64,
+                                                               in_keys=["state"]),
+              "Unsqueeze": lambda: UnsqueezeTransform(-1, in_keys=["state"])}[transform]
+    torch.manual_seed(0)
+    env = TransformedEnv(make("pp-5x5", num_envs=4, seed=0, map_size=2, n_predator=1, max_steps=6), make_t())
+    roll = env.rollout(40, break_when_any_done=False)
+    done = roll["next", "done"].squeeze(-1)
+    assert done.any(-1).all() and not done.all(-1).all()  # some steps end a few episodes, not all
+    assert env.base_env._reset_buffer["state"].shape == (4, 2, 2, 2)  # the env's buffer untouched
+    if transform == "Unsqueeze":
+        assert roll["state"].shape == (4, 40, 2, 2, 2, 1)
+
+
+def test_reset_seed_reseeds_like_set_seed_and_unknown_arguments_are_refused():
+    env = make("fc-5x5", num_envs=3, seed=0)
+    a = env.reset(seed=5)["state"]
+    env.rollout(7, break_when_any_done=False)
+    b = env.reset(seed=5)["state"]
+    c = make("fc-5x5", num_envs=3, seed=5).reset()["state"]
+    assert torch.equal(a, b) and torch.equal(a, c)
+    assert not torch.equal(a, env.reset(seed=6)["state"])
+    with pytest.raises(InputError, match=r"unknown arguments \['foo'\]; allowed: seed"):
+        env.reset(foo=1)
+
+
+@pytest.mark.parametrize("preset", ["pp-5x5", "pcp-5x5", "fc-5x5"])
+def test_envs_are_float32_whatever_the_default_dtype(preset):
+    prev = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    try:
+        env = make(preset, num_envs=3, seed=0)
+        check_env_specs(env)
+        roll = env.rollout(5, break_when_any_done=False)
+    finally:
+        torch.set_default_dtype(prev)
+    assert roll["state"].dtype == torch.float32 and env.observation_spec["state"].dtype == torch.float32
+    g = env.groups[0]
+    assert roll["next", g, "reward"].dtype == torch.float32
+
+
+def test_device_none_is_the_cpu_as_in_torchrl():
+    assert make("pp-5x5", device=None).device == torch.device("cpu")
+
+
+def test_joint_message_action_refuses_a_misshapen_or_one_hot_joint_action():
+    env = TransformedEnv(make("pp-5x5", num_envs=2, seed=0, comm_size=4), JointMessageAction())
+    td = env.reset()
+    one_hot = torch.nn.functional.one_hot(torch.zeros(2, 3, dtype=torch.long), 20)
+    for bad in (torch.full((2, 3, 1), 13), one_hot):
+        td["predator", "action"] = bad
+        with pytest.raises(InputError, match=r"expected \[2, 3\] \(num_envs, n_agents\) of int64 joint "
+                                             r"indices in \[0, 19\]"):
+            env.step(td)

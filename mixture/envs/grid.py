@@ -213,6 +213,16 @@ class GridEnv(EnvBase):
         self._make_specs()
         self.set_seed(self._default_seed() if seed is None else seed)
 
+    def to(self, device) -> GridEnv:
+        """TorchRL's ``EnvBase.to``, for this env's own device only: its simulation state (agent cells,
+        targets, counters, random streams, lookup tables) lives in plain tensors built on ``device`` at
+        construction, which ``EnvBase.to`` would leave behind while moving the specs. Build the env there."""
+        if torch.device(device) == self.device or str(torch.device(device)) == str(self.device):
+            return self
+        raise InputError(f"{type(self).__name__}.to({str(device)!r}): the env keeps its state on "
+                         f"{self.device}; build it on the new device instead: make(..., "
+                         f"device={str(device)!r})")
+
     # ------------------------------------------------------------------ specs
     def _sender_order(self) -> list[list[int]]:
         order = []

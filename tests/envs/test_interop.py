@@ -336,3 +336,13 @@ def test_joint_message_action_refuses_a_misshapen_or_one_hot_joint_action():
         with pytest.raises(InputError, match=r"expected \[2, 3\] \(num_envs, n_agents\) of int64 joint "
                                              r"indices in \[0, 19\]"):
             env.step(td)
+
+
+def test_moving_an_env_to_another_device_is_refused_not_half_done():
+    """``EnvBase.to`` moves the specs but not the env's plain state tensors: to its own device it is a no-op,
+    to another one (here ``meta``, which needs no GPU) a clear error."""
+    env = make("pp-5x5", num_envs=2)
+    assert env.to("cpu") is env
+    with pytest.raises(InputError, match=r"keeps its state on cpu; build it on the new device instead"):
+        env.to("meta")
+    assert env.observation_spec["state"].device == torch.device("cpu")

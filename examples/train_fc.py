@@ -49,6 +49,9 @@ p.add_argument("--frames-per-batch", type=int, default=4096)
 p.add_argument("--segments-per-minibatch", type=int, default=8)
 p.add_argument("--demo-timesteps", type=int, default=10_000)
 args = p.parse_args()
+if args.num_envs < 1 or args.frames_per_batch % (8 * args.num_envs):  # whole 8-step segments per env
+    p.error(f"--frames-per-batch must be a multiple of 8 x --num-envs = {8 * max(args.num_envs, 1)}; "
+            f"got {args.frames_per_batch}")
 
 torch.set_num_threads(1)  # tiny tensors: one thread is faster than two on this kind of machine
 torch.manual_seed(args.seed)

@@ -78,6 +78,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_play(args) -> int:
     from mixture.human.game import FireCommanderGame, run
 
+    if args.fps < 1:
+        raise InputError(f"--fps must be a positive integer (frames a second); got {args.fps}")
     script, info = None, None
     if args.autopilot:
         from mixture.human.autopilot import FairPlayer
@@ -145,10 +147,12 @@ def cmd_replay(args) -> int:
 def cmd_convert(args) -> int:
     from pathlib import Path
 
+    from mixture.data.demos import check_demo_target
     from mixture.human.convert import convert_recordings
 
     if Path(args.out).exists() and not args.overwrite:
         raise InputError(f"{args.out} exists; pass --overwrite to replace it")
+    check_demo_target(args.out, overwrite=args.overwrite)  # before the replays, not after
     td, meta = convert_recordings(args.paths, args.out, level=args.level, condition=args.mode,
                                   comm=False if args.no_messages else None,
                                   include_practice=args.include_practice,

@@ -202,6 +202,10 @@ def cmd_train(args) -> int:
     from mixture.training.trainer import Trainer
 
     cfg, out = config_from_args(args)
+    if args.plot:  # before training, not after it
+        from mixture.training.plot import check_image_path
+
+        check_image_path(args.plot, "--plot")
     if args.fast:
         from mixture.training.config import fast_validated
 
@@ -256,6 +260,9 @@ def cmd_eval(args) -> int:
 
     if args.episodes < 1:
         raise InputError(f"--episodes must be a positive integer; got {args.episodes}")
+    from mixture.training.plot import unique_runs
+
+    unique_runs(expand_groups(args.run_dirs))
     means = {}  # (task, algorithm) -> final episode lengths: only runs of one task and method are pooled
     for run_dir in expand_groups(args.run_dirs):
         cfg, policy, state = load_run(run_dir, args.checkpoint)

@@ -605,7 +605,8 @@ def check_layout(td: TensorDictBase, env, where: str = "") -> None:
 
 
 def load_demos(path: str | os.PathLike, env=None, *, verify: bool = True, ignore=()) -> TensorDict:
-    """Load a demo set written by :func:`save_demos` (memory-mapped, read lazily).
+    """Load a demo set written by :func:`save_demos` (memory-mapped, read lazily, copy-on-write: an in-place
+    edit of the loaded tensors stays in this process and never reaches the files or another process's map).
 
     Refuses (``DatasetError``, a ``ValueError``) a dataset whose metadata was edited, whose files are
     missing, truncated or (``verify=True``: sha256 of every file) corrupted, whose stored keys or shapes
@@ -618,7 +619,7 @@ def load_demos(path: str | os.PathLike, env=None, *, verify: bool = True, ignore
     meta = _read_meta(path)
     _check_files(path, meta, verify)
     try:
-        td = TensorDict.load_memmap(path / DATA_DIR)
+        td = TensorDict.load_memmap(path / DATA_DIR, mode="r")  # copy-on-write: edits never reach the files
     except Exception as err:  # corrupted tensordict meta.json, shape / file mismatch, …
         raise DatasetError(f"demo set {path}: cannot read the data ({type(err).__name__}: {err})") from None
     if td.batch_dims != 1 or td.shape[0] != meta["num_transitions"]:

@@ -326,10 +326,17 @@ class GridEnv(EnvBase):
     def _default_seed() -> int:
         return int(torch.randint(0, 2**31 - 1, (), dtype=torch.long))
 
+    @staticmethod
+    def _check_seed(seed) -> int:
+        """A seed: an integer in ``[0, 2**62)`` (``stream_seed``'s range; env ``i`` adds ``i``)."""
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**62:
+            raise InputError(f"seed must be an integer in [0, 2**62); got {seed!r}")
+        return int(seed)
+
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:
             seed = self._default_seed()
-        base = torch.as_tensor(int(seed), dtype=torch.long)
+        base = torch.as_tensor(self._check_seed(seed), dtype=torch.long)
         self.rng.seed(base + torch.arange(self.num_envs, dtype=torch.long))
 
     def set_block_seeds(self, seeds) -> None:
@@ -337,7 +344,7 @@ class GridEnv(EnvBase):
         ``seeds[k] + i``, so block ``k`` runs exactly the episodes of a ``num_envs / len(seeds)``-env env
         seeded ``seeds[k]`` (a group of seeds trained together, mixture.training.ensemble). Takes effect at
         the next reset, like ``set_seed``."""
-        seeds = [int(s) for s in seeds]
+        seeds = [self._check_seed(s) for s in seeds]
         if not seeds or self.num_envs % len(seeds):
             raise InputError(f"set_block_seeds: num_envs={self.num_envs} is not divisible into "
                              f"{len(seeds)} blocks")

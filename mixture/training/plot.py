@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mixture.errors import InputError
 from mixture.training.metrics import read_metrics
 from mixture.training.stats import bootstrap_iqm, iqm
 
@@ -60,6 +61,31 @@ def _aligned(runs) -> tuple[np.ndarray, np.ndarray]:
     return frames, values
 
 
+def check_image_path(out: str | Path, flag: str = "--out") -> Path:
+    """``out`` as an image file matplotlib can write (its extension names the format), checked before any
+    work: a missing or unknown extension is refused naming the allowed ones."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    out = Path(out)
+    kinds = sorted(FigureCanvasBase.get_supported_filetypes())
+    suffix = out.suffix.lower().lstrip(".")
+    if suffix not in kinds:
+        raise InputError(f"{flag}: {str(out)!r} needs an image extension, e.g. curve.png; allowed: "
+                         f"{', '.join(kinds)}")
+    return out
+
+
+def unique_runs(run_dirs) -> None:
+    """Refuse a run directory given twice (``runs/x`` and ``runs/x/``, or a group beside its own seed): it
+    would count as two seeds and narrow the IQM's CI."""
+    seen: dict[Path, str] = {}
+    for d in run_dirs:
+        key = Path(d).resolve()
+        if key in seen:
+            raise InputError(f"run {str(d)!r} is given twice (also as {seen[key]!r}): each run counts once")
+        seen[key] = str(d)
+
+
 def plot_runs(run_dirs, out: str | Path, labels=None) -> Path:
     """Write a PNG of every run's evaluation curve to ``out``; runs of the same env (and env overrides) and
     label (by default the algorithm; ``labels``: one per run directory, None for the default) are pooled
@@ -71,6 +97,8 @@ def plot_runs(run_dirs, out: str | Path, labels=None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    out = check_image_path(out)
+    unique_runs(run_dirs)
     groups = _curves(run_dirs, labels)
     envs = sorted({e for e, _ in groups})
     fig, axes = plt.subplots(1, len(envs), figsize=(5 * len(envs), 3.6), squeeze=False)

@@ -112,6 +112,20 @@ def test_generate_rejects_bad_input():
 
 
 # ----------------------------------------------------------------------------------------- round trip
+def test_an_in_place_edit_of_a_loaded_set_never_reaches_its_files(tmp_path, pp_demos):
+    """Loaded sets are memory-mapped copy-on-write: normalising them in place stays in this process (it
+    rewrote the stored set, which then failed its checksum or, with verify=False, loaded edited)."""
+    path = save_demos(pp_demos, tmp_path / "pp")
+    td = load_demos(path)
+    before = pp_demos["predator", "observation"].sum().item()
+    assert before != 0
+    td["predator", "observation"].mul_(0)
+    assert td["predator", "observation"].sum().item() == 0  # the edit holds in memory
+    del td
+    again = load_demos(path)  # verify=True: every file's sha256
+    assert again["predator", "observation"].sum().item() == pytest.approx(before)
+
+
 def test_round_trip(tmp_path, pp_demos):
     path = save_demos(pp_demos, tmp_path / "pp")
     td = load_demos(path)

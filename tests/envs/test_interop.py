@@ -346,3 +346,11 @@ def test_moving_an_env_to_another_device_is_refused_not_half_done():
     with pytest.raises(InputError, match=r"keeps its state on cpu; build it on the new device instead"):
         env.to("meta")
     assert env.observation_spec["state"].device == torch.device("cpu")
+
+
+@pytest.mark.parametrize("seed", [-1, 2**62, 1.5, True])
+def test_a_seed_outside_its_range_is_refused_naming_it(seed):
+    with pytest.raises(InputError, match=r"seed must be an integer in \[0, 2\*\*62\)"):
+        make("pp-5x5", seed=seed)
+    with pytest.raises(InputError, match=r"seed must be an integer in \[0, 2\*\*62\)"):
+        make("pp-5x5", num_envs=2).set_block_seeds([0, seed])

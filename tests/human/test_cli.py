@@ -59,3 +59,22 @@ def test_headless_screens_of_both_modes(tmp_path):
         colors = {tuple(img.get_at((x, y)))[:3] for x in range(0, img.get_width(), 23)
                   for y in range(0, img.get_height(), 23)}
         assert len(colors) > 10  # a drawn screen, not a blank one
+
+
+def test_convert_overwrite_onto_a_non_dataset_is_refused_before_replaying(tmp_path, capsys, monkeypatch):
+    import mixture.human.convert as conv
+
+    rec_dir = tmp_path / "rec"
+    play_auto("easy", "withcomm", seed=2, out_dir=rec_dir, message="52")
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.jsonl").write_text("{}\n")
+    monkeypatch.setattr(conv, "convert_recordings", lambda *a, **k: pytest.fail("replayed first"))
+    assert main(["convert-recordings", str(rec_dir), "--out", str(other), "--overwrite"]) == 2
+    assert "not a mixture demo set" in capsys.readouterr().err
+
+
+def test_play_refuses_a_frame_rate_below_one(tmp_path, capsys):
+    assert main(["play", "--participant", "p", "--level", "easy", "--mode", "nocomm", "--out", str(tmp_path),
+                 "--fps", "0"]) == 2
+    assert "--fps must be a positive integer" in capsys.readouterr().err

@@ -256,3 +256,23 @@ def test_backend_steps_are_frames_or_an_offline_methods_iterations(tmp_path):
     log.write({"iteration": 3, "frames": 0, "loss_bc": 1.0})
     log.write({"iteration": 4, "frames": 4096, "loss_bc": 0.5})
     assert ("loss_bc", 3) in logged and ("loss_bc", 4096) in logged
+
+
+def test_plot_and_eval_refuse_a_run_given_twice_and_plot_checks_its_out_first(tmp_path, capsys):
+    """``runs/x runs/x/`` would count one run as two seeds (a falsely tight CI); an ``--out`` matplotlib
+    cannot write is refused before any work (it crashed after it, and ``--out name`` wrote name.png)."""
+    from mixture.cli import main
+    from mixture.training.plot import plot_runs
+
+    a = _fake_run(tmp_path / "a", "fc-20x20", "mixture", [80.0, 60.0, 50.0])
+    with pytest.raises(InputError, match="is given twice"):
+        plot_runs([a, tmp_path / "a" / "."], tmp_path / "p.png")
+    assert main(["eval", str(a), f"{a}/", "--episodes", "2"]) == 2
+    assert "is given twice" in capsys.readouterr().err
+    for bad in ("p.txt", "curves"):
+        assert main(["plot", str(a), "--out", str(tmp_path / bad)]) == 2
+        assert "needs an image extension, e.g. curve.png; allowed: " in capsys.readouterr().err
+        assert not (tmp_path / bad).exists() and not (tmp_path / f"{bad}.png").exists()
+    assert main(["train", "--env", "pp-5x5", "--iterations", "1", "--out", str(tmp_path / "r"),
+                 "--plot", str(tmp_path / "c.txt"), "--no-progress"]) == 2
+    assert "--plot: " in capsys.readouterr().err and not (tmp_path / "r").exists()  # nothing trained

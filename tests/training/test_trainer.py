@@ -251,7 +251,12 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     torch.manual_seed(12345)
     env = make_policy_env("pp-5x5", 5, 12345, [policy.make_tensordict_primer()])
     assert result["episode_len_mean"] == pytest.approx(evaluate(policy, env)["episode_len_mean"])
-    assert main(["eval", str(run), str(run), "--episodes", "5"]) == 0
+    assert main(["eval", str(run), str(run), "--episodes", "5"]) == 2  # one run twice is not two seeds
+    assert "is given twice" in capsys.readouterr().err
+    import shutil
+
+    shutil.copytree(run, tmp_path / "copy")  # two directories holding the same run: pooled as two
+    assert main(["eval", str(run), str(tmp_path / "copy"), "--episodes", "5"]) == 0
     agg = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert agg["runs"] == 2 and agg["episode_len_iqm"] == result["episode_len_mean"]
     assert agg["ci95"][0] <= agg["episode_len_iqm"] <= agg["ci95"][1]

@@ -472,11 +472,15 @@ class Trainer:
         else:  # no clipping (the original's medium / hard runs); the norm is still logged
             grads = [p.grad for p in self.params if p.grad is not None]
             norms = torch.nn.utils.get_total_norm(grads).reshape(1)
+        self._require_finite(norms, where)
+        self.optim.step()
+        return norms.detach()
+
+    def _require_finite(self, norms: torch.Tensor, where: str) -> None:
+        """Stop on a non-finite gradient norm ``[S]``, naming every seed at fault (one host sync)."""
         finite = torch.isfinite(norms)
         if not bool(finite.all()):
             raise self._nonfinite("gradient norm", where, (~finite).nonzero().flatten().tolist())
-        self.optim.step()
-        return norms.detach()
 
     def _check_disc_grads(self) -> None:
         """A non-finite discriminator gradient stops the run before the discriminator's Adam step (per seed:
@@ -486,9 +490,7 @@ class Trainer:
             norms = self.ensemble.clip_grad_norms(params, None)
         else:
             norms = torch.nn.utils.get_total_norm([p.grad for p in params if p.grad is not None]).reshape(1)
-        finite = torch.isfinite(norms)
-        if not bool(finite.all()):
-            raise self._nonfinite("gradient norm", "discriminator", (~finite).nonzero().flatten().tolist())
+        self._require_finite(norms, "discriminator")
 
     def _check_weights(self) -> None:
         """Refuse to go on (and to checkpoint) with a non-finite weight anywhere in the loss."""

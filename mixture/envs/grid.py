@@ -22,6 +22,7 @@ import functools
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torchrl._utils import _make_ordinal_device
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
@@ -217,7 +218,7 @@ class GridEnv(EnvBase):
         """TorchRL's ``EnvBase.to``, for this env's own device only: its simulation state (agent cells,
         targets, counters, random streams, lookup tables) lives in plain tensors built on ``device`` at
         construction, which ``EnvBase.to`` would leave behind while moving the specs. Build the env there."""
-        if torch.device(device) == self.device or str(torch.device(device)) == str(self.device):
+        if _make_ordinal_device(torch.device(device)) == self.device:  # as EnvBase.to does
             return self
         raise InputError(f"{type(self).__name__}.to({str(device)!r}): the env keeps its state on "
                          f"{self.device}; build it on the new device instead: make(..., "

@@ -81,7 +81,9 @@ def check_out_dir(out: Path, seeds: list[int] | None, resume: bool, *, same_seed
     if (out / "config.json").exists() or (out / "checkpoints" / "last.pt").exists():
         raise InputError(f"{out} holds a solo run: a group of seeds there would overwrite its summary.json; "
                          f"choose another --out")
-    if group_ckpt.exists() and same_seeds:
+    if group_ckpt.exists():
+        if not same_seeds:
+            return
         try:
             held = [int(s) for s in load_checkpoint(group_ckpt)["seeds"]]
         except Exception:  # unreadable: the trainer's resume says so
@@ -91,8 +93,6 @@ def check_out_dir(out: Path, seeds: list[int] | None, resume: bool, *, same_seed
                              f"--seeds {' '.join(map(str, held))}, or choose another --out")
         if not resume:
             raise InputError(again)
-        return
-    if group_ckpt.exists():
         return
     for s in seeds:
         member = out / f"seed_{s}" / "checkpoints" / "last.pt"

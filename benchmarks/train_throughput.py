@@ -165,13 +165,20 @@ def compare_groups(args) -> None:
           + ("; 'floor S': one seed with S times the envs, frames and minibatches" if args.floor else "")
           + (f"; groups at {args.group_threads} threads ('1 @T': one seed at T threads)"
              if args.group_threads is not None else ""))
-    print(f"{'S':>8} {'aggregate env-steps/s':>22} {'x S=1':>6} {'peak RSS MiB':>13}")
+    # where each kind's time goes: median seconds per training iteration of each phase (all seeds together)
+    phases = ("collect", "discriminator", "policy")
+    split = {s: {ph: statistics.median(x["breakdown_s"].get(ph, 0.0) for x in v) / args.iterations
+                 for ph in phases} for s, v in runs.items()}
+    print(f"{'S':>8} {'aggregate env-steps/s':>22} {'x S=1':>6} {'peak RSS MiB':>13} "
+          f"{'collect s/it':>13} {'discr. s/it':>12} {'PPO+BC+MIM s/it':>16}")
     for s in runs:
-        print(f"{s:>8} {med[s]:>22,.0f} {med[s] / med['1']:>6.2f} {rss[s]:>13.0f}")
+        print(f"{s:>8} {med[s]:>22,.0f} {med[s] / med['1']:>6.2f} {rss[s]:>13.0f} "
+              f"{split[s]['collect']:>13.2f} {split[s]['discriminator']:>12.2f} {split[s]['policy']:>16.2f}")
     print("# reproduce: python benchmarks/train_throughput.py " + " ".join(sys.argv[1:]))
     print(json.dumps({"benchmark": "train_throughput_seeds", "env": args.env, "fast": args.fast,
                       "repeats": args.repeats, "group_threads": args.group_threads,
                       "median_env_steps_per_s": med, "peak_rss_mib": rss,
+                      "median_seconds_per_iteration": split,
                       "speedup": {s: med[s] / med["1"] for s in med}}))
 
 

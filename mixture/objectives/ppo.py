@@ -208,7 +208,7 @@ class PPOLoss(LossMaskKey, LossModule):
         if td.batch_dims < 1:
             raise InputError("compute_advantage needs a [*E, T] batch with time as the last dim")
         keys = self.tensor_keys
-        v = self.critic(self._critic_input(td, "PPOLoss.compute_advantage"))
+        cur = self._critic_input(td, "PPOLoss.compute_advantage")
         nxt = TensorDict(batch_size=td.batch_size, device=td.device)
         for g in self.spec.groups:
             nxt.set((g, "observation"), require(td, ("next", g, "observation"), "PPOLoss.compute_advantage"))
@@ -221,7 +221,12 @@ class PPOLoss(LossMaskKey, LossModule):
             for name, leaf in leaves.items():
                 a = td.get((g, leaf))
                 nxt.set((g, name), torch.where(ends, a, torch.cat([a[..., 1:, :], a[..., -1:, :]], dim=-2)))
-        v_next = self.critic(nxt)
+        # V(s_t) and V(s_{t+1}) in one critic call: the critic draws one within-class order per call, so two
+        # calls would give delta_t's V(s_{t+1}) and step t+1's baseline different orders and the V terms of
+        # GAE would not cancel (the original evaluates the rollout's values once)
+        n = td.shape[0]
+        both = self.critic(torch.cat([cur, nxt], 0))
+        v, v_next = both[:n], both[n:]
         for g in self.spec.groups:
             value = v.get((g, self.critic.value_key))
             next_value = v_next.get((g, self.critic.value_key))

@@ -172,3 +172,25 @@ def test_make_value_estimator_gae_is_torchrl_api():
     torch.testing.assert_close(td2["predator", "advantage"].flatten(), torch.tensor([0.725, -0.5, 1.95]))
     with pytest.raises(NotImplementedError, match="GAE"):
         again.make_value_estimator("td0")
+
+
+def test_gae_values_of_one_state_agree_under_the_critic_shuffle():
+    """The critic draws one within-class order per call: V(s_{t+1}) in delta_t and the baseline V(s_{t+1}) of
+    step t+1 must come from the same call, or GAE's V terms stop cancelling. Recovered from the advantages:
+    delta_t = A_t - g l A_{t+1}, and V'(s_{t+1}) = (delta_t - r_t + V_t) / g must equal state_value[t+1]."""
+    spec = make_spec("pp-5x5", n_predator=4)  # 4 receivers x 3! orders: two calls agree by chance < 1e-3
+    policy = make_policy(spec, H, "none")
+    critic = make_critic(spec, H, shuffle=True)
+    with torch.no_grad():  # an order-sensitive critic: undo the x0.01 head scale
+        for net in critic.nets.values():
+            net[-1].weight.mul_(100.0)
+    td = make_batch(spec, (2, 6), H)
+    g, gamma, lmbda = "predator", 0.9, 0.7
+    # a consistent rollout: within a row, s_{t+1} and a_{t+1} are the next step's
+    td["next", g, "observation"][:, :-1] = td[g, "observation"][:, 1:]
+    PPOLoss(policy, critic, gamma=gamma, lmbda=lmbda).compute_advantage(td)
+    adv, v = td[g, "advantage"][..., 0], td[g, "state_value"][..., 0]
+    r = td["next", g, "reward"][..., 0]
+    delta = adv[:, :-1] - gamma * lmbda * adv[:, 1:]
+    v_next_used = (delta - r[:, :-1] + v[:, :-1]) / gamma
+    torch.testing.assert_close(v_next_used, v[:, 1:], rtol=1e-4, atol=1e-4)

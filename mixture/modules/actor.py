@@ -130,6 +130,7 @@ class RecurrentEncoder(TensorDictModuleBase):
                 (self.spec.teams[g], self.in_dims[g]),
                 what=type(self).__name__,
                 dtype_float=True,
+                dtype=self.nets[g].encoder.weight.dtype,
             )
         return td.get(key)
 
@@ -138,11 +139,20 @@ class RecurrentEncoder(TensorDictModuleBase):
         if rec and td.batch_dims == 0:
             raise InputError("RecurrentEncoder in recurrent mode needs a [*B, T] TensorDict (time last)")
         is_init = td.get("is_init", None)
+        if self.validate and is_init is not None and tuple(is_init.shape) != (*td.batch_size, 1):
+            # a [*B] flag would broadcast against the agent / hidden dims and reset the wrong states
+            raise InputError(f"{type(self).__name__}: 'is_init' has shape {tuple(is_init.shape)}, expected "
+                             f"{(*td.batch_size, 1)} (the batch {tuple(td.batch_size)} + 1, as TorchRL's "
+                             "InitTracker writes it)")
         for g in self.spec.groups:
             n, H = self.spec.teams[g], self.hidden
             net = self.nets[g]
             obs = self._obs(td, g)
             rhs = td.get((g, self.state_key), None)
+            if self.validate and rhs is not None and tuple(rhs.shape) != (*td.batch_size, n, 1, H):
+                raise InputError(f"{type(self).__name__}: {(g, self.state_key)!r} has shape "
+                                 f"{tuple(rhs.shape)}, expected {(*td.batch_size, n, 1, H)} "
+                                 f"([*B, n_{g}, 1, hidden]; the policy's make_tensordict_primer() writes it)")
             if rec:
                 *B, T = td.batch_size
                 M = int(torch.Size(B).numel()) * n

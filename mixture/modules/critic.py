@@ -31,25 +31,30 @@ def encode_actions(
     validate: bool = True,
     action_key: str = "action",
     message_key: str = "message",
+    dtype: torch.dtype | None = None,
 ) -> torch.Tensor:
-    """``[onehot(message), onehot(action)]`` of group ``g``: ``[*B, n_g, action_dim_g]`` float."""
+    """``[onehot(message), onehot(action)]`` of group ``g``: ``[*B, n_g, action_dim_g]`` of ``dtype``
+    (default: torch's default dtype); the indices may be of any integer dtype."""
     n = spec.teams[g]
     read = (
         (lambda k, size: check_index(td, (g, k), n, size, what=what))
         if validate
         else (lambda k, size: td.get((g, k)))
     )
-    a = nn.functional.one_hot(read(action_key, spec.n_actions[g]), spec.n_actions[g])
+    a = nn.functional.one_hot(read(action_key, spec.n_actions[g]).long(), spec.n_actions[g])
     if spec.comm_size:
-        m = nn.functional.one_hot(read(message_key, spec.comm_size), spec.comm_size)
+        m = nn.functional.one_hot(read(message_key, spec.comm_size).long(), spec.comm_size)
         a = torch.cat([m, a], -1)
-    return a.to(torch.get_default_dtype())
+    return a.to(torch.get_default_dtype() if dtype is None else dtype)
 
 
-def read_observation(td: TensorDictBase, spec: AgentGroups, g: str, *, what: str, validate: bool = True):
+def read_observation(td: TensorDictBase, spec: AgentGroups, g: str, *, what: str, validate: bool = True,
+                     dtype: torch.dtype | None = None):
+    """``(g, "observation")`` ``[*B, n_g, obs_dim_g]``, checked (shape, finite, ``dtype``) if ``validate``."""
     key = (g, "observation")
     if validate:
-        return check_tensor(td, key, (spec.teams[g], spec.obs_dims[g]), what=what, dtype_float=True)
+        return check_tensor(td, key, (spec.teams[g], spec.obs_dims[g]), what=what, dtype_float=True,
+                            dtype=dtype)
     return td.get(key)
 
 
@@ -90,11 +95,14 @@ class CentralCritic(TensorDictModuleBase):
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         what = type(self).__name__
+        dtype = next(self.parameters()).dtype
         obs = {
-            g: read_observation(td, self.spec, g, what=what, validate=self.validate) for g in self.spec.groups
+            g: read_observation(td, self.spec, g, what=what, validate=self.validate, dtype=dtype)
+            for g in self.spec.groups
         }
         feats = {
-            g: torch.cat([obs[g], encode_actions(td, self.spec, g, what=what, validate=self.validate)], -1)
+            g: torch.cat([obs[g], encode_actions(td, self.spec, g, what=what, validate=self.validate,
+                                                 dtype=dtype)], -1)
             for g in self.spec.groups
         }
         for g in self.spec.groups:

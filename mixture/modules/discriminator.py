@@ -95,11 +95,14 @@ class Discriminator(TensorDictModuleBase):
     def features(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
         """Network inputs: ``{g: [*B, n_g, F_g]}`` (``{"_joint": [*B, 1, F]}`` for ``centralized``)."""
         what = f"Discriminator({self.kind})"
+        dtype = next(self.parameters()).dtype
         obs = {
-            g: read_observation(td, self.spec, g, what=what, validate=self.validate) for g in self.spec.groups
+            g: read_observation(td, self.spec, g, what=what, validate=self.validate, dtype=dtype)
+            for g in self.spec.groups
         }
         act = {
-            g: encode_actions(td, self.spec, g, what=what, validate=self.validate) for g in self.spec.groups
+            g: encode_actions(td, self.spec, g, what=what, validate=self.validate, dtype=dtype)
+            for g in self.spec.groups
         }
         if self.kind == "decentralized":
             return {g: torch.cat([obs[g], act[g]], -1) for g in self.spec.groups}

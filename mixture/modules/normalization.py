@@ -72,7 +72,8 @@ class RewardNormalizer(TensorDictModuleBase):
         for g in self.spec.groups:
             ret = state_dict.get(f"{prefix}ret_{g}")
             if ret is not None:  # G is sized by the number of streams, known once data has flowed
-                self._buffers[f"ret_{g}"] = torch.empty_like(ret, dtype=torch.float64)
+                device = getattr(self, f"count_{g}").device  # the module's, not the checkpoint's
+                self._buffers[f"ret_{g}"] = torch.empty(ret.shape, dtype=torch.float64, device=device)
             key, count = f"{prefix}steps_{g}", state_dict.get(f"{prefix}count_{g}")
             if key not in state_dict and count is not None:  # saved before the counter existed
                 state_dict[key] = torch.tensor(2 if bool((count > 0).any()) else 0)

@@ -102,10 +102,12 @@ def check_tensor(
     what: str,
     dtype_float: bool | None = None,
     finite: bool = True,
+    dtype: torch.dtype | None = None,
 ) -> torch.Tensor:
     """Read ``td[key]`` and raise a clear error if it is missing, badly shaped or not finite.
 
-    ``trailing`` are the expected last dims (``None`` skips the shape check).
+    ``trailing`` are the expected last dims (``None`` skips the shape check); ``dtype`` (e.g. the reading
+    module's parameter dtype) the exact floating dtype expected.
     """
     value = td.get(key, None)
     if value is None:
@@ -125,6 +127,10 @@ def check_tensor(
         raise TypeError(f"{what}: {key!r} must be floating point, got {value.dtype}")
     if dtype_float is False and value.is_floating_point():
         raise TypeError(f"{what}: {key!r} must hold integer indices, got {value.dtype}")
+    if dtype is not None and value.is_floating_point() and value.dtype != dtype:
+        raise TypeError(f"{what}: {key!r} is {value.dtype} but the module's parameters are {dtype} (cast "
+                        f"the input, e.g. td[{key!r}] = td[{key!r}].to({dtype}), or the module with "
+                        f".to({dtype}))")
     # Inside torch.vmap (a group of seeds) a tensor's contents cannot be read on the host: the value checks
     # are skipped there; the group trainer feeds env and dataset tensors checked where they were made.
     if finite and value.is_floating_point() and not in_vmap() and not bool(torch.isfinite(value).all()):

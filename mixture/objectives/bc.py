@@ -6,10 +6,12 @@ policy re-run in recurrent mode over ``[B, T]`` demo segments. TorchRL's own ``B
 with integer actions of a ``ProbabilisticActor`` (docs/torchrl_notes.md#behaviour-cloning).
 
 Demos carry no hidden state: a missing ``(g, "rhs")`` starts each segment from zeros; ``"is_init"``
-marks episode starts. To carry the state from segment to segment (the original ``BCTrainer``), copy
-``("next", g, "rhs")`` of a segment's last step into the next segment's ``(g, "rhs")``, detached; this
-re-implementation keeps the BC state independent of the PPO minibatch (fixing the original's bug,
-docs/original.md#bc-hidden-state-bug).
+marks episode starts. ``forward`` runs the policy on a copy of its input and returns the losses only, so
+to carry the state from segment to segment (the original ``BCTrainer``) run the policy yourself
+(``policy.evaluate`` under ``torchrl.modules.set_recurrent_mode(True)``) and copy the
+``("next", g, "rhs")`` of a segment's last step into the next segment's ``(g, "rhs")``, detached. The
+trainer does not carry it: each segment starts from its stored state or zeros, which keeps the BC state
+independent of the PPO minibatch (fixing the original's bug, docs/original.md#bc-hidden-state-bug).
 
 Keys read: ``(g, "observation")``, ``(g, "action")`` [``(g, "message")``], optional ``(g, "rhs")``,
 ``"is_init"``, ``("collector", "mask")``. Output: ``loss_bc`` [, with ``own_fire``

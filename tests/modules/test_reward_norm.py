@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 from batches import make_spec
 from tensordict import TensorDict
@@ -112,3 +113,16 @@ def test_state_dict_loads_into_a_fresh_normaliser_and_continues_the_same_way():
     again = RewardNormalizer(spec)
     again.load_state_dict(old)
     assert all(int(getattr(again, f"steps_{g}")) >= 2 for g in spec.groups)
+
+
+@pytest.mark.filterwarnings("ignore:.*meta parameter")
+def test_load_state_dict_keeps_the_running_return_on_the_module_device():
+    """The running return ``ret_g`` is resized at load: it must land where the module is, not where the
+    checkpoint was (``meta`` stands in for a GPU here)."""
+    spec = make_spec("pp-5x5", n_predator=2)
+    saved = RewardNormalizer(spec, gamma=0.5)
+    saved(_td(spec, {"predator": torch.ones(3, 4, 2, 1)}))  # ret_predator becomes [3, 2, 1]
+    norm = RewardNormalizer(spec, gamma=0.5).to("meta")
+    norm.load_state_dict(saved.state_dict())
+    assert norm.ret_predator.shape == (3, 2, 1)
+    assert {b.device.type for b in norm.buffers()} == {"meta"}

@@ -525,15 +525,17 @@ def check_compatible(meta: dict, td: TensorDictBase | None, env, *, ignore=(), w
     ``cfg.obs_dim(g)`` and the env's observation spec. ``own_cell_fire_label`` is not compared: it adds
     a training label to the env's output, not to what a policy observes, and a demo set need not carry it.
     """
+    ignore = _check_ignore(ignore)
     cfg, env_obj = _env_config(env)
     if cfg is None:
         return
     mine = _cfg_dict(cfg)
     theirs = meta["env_config"]
-    problems = []
+    problems, ignorable = [], []
     env_preset = env if isinstance(env, str) else getattr(env_obj, "preset", None) or _infer_preset(cfg)
     if env_preset is not None and env_preset != meta.get("preset") and "preset" not in ignore:
         problems.append(f"preset: dataset {meta.get('preset')!r}, env {env_preset!r}")
+        ignorable.append("preset")
     for field in CONFIG_FIELDS:
         if field in ignore:
             continue
@@ -544,6 +546,7 @@ def check_compatible(meta: dict, td: TensorDictBase | None, env, *, ignore=(), w
             if field == "family":
                 name = f"preset family (dataset preset {meta.get('preset')!r})"
             problems.append(f"{name}: dataset {recorded!r}, env {wanted!r}")
+            ignorable.append(field)
     layout = meta.get("layout", {})
     for g in cfg.groups:
         want = cfg.obs_dim(g)
@@ -561,7 +564,22 @@ def check_compatible(meta: dict, td: TensorDictBase | None, env, *, ignore=(), w
                     problems.append(f"observation layout of {g!r}: dataset obs_dim {got[-1]}, env spec "
                                     f"obs_dim {spec}")
     if problems:
-        raise DatasetError(f"demo set {where}was recorded for another env: " + "; ".join(problems))
+        hint = (f" (load_demos(..., ignore={tuple(ignorable)!r}) skips the config checks; the observation "
+                "layout is always checked)" if ignorable else "")
+        raise DatasetError(f"demo set {where}was recorded for another env: " + "; ".join(problems) + hint)
+
+
+IGNORABLE = ("preset", *CONFIG_FIELDS)
+
+
+def _check_ignore(ignore) -> tuple[str, ...]:
+    """``ignore`` of :func:`check_compatible` as a tuple of known names (a bare string is one name)."""
+    names = (ignore,) if isinstance(ignore, str) else tuple(ignore)
+    unknown = [n for n in names if n not in IGNORABLE]
+    if unknown:
+        raise InputError(f"ignore: unknown field(s) {', '.join(map(repr, unknown))}; allowed: "
+                         f"{', '.join(IGNORABLE)}")
+    return names
 
 
 def check_layout(td: TensorDictBase, env, where: str = "") -> None:

@@ -134,8 +134,21 @@ def frame_stack(obs: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
 
 
 def _env_obs(cfg: EnvConfig, group: str, obs: torch.Tensor) -> torch.Tensor:
-    """The flat env observation (``[pos, vision]``, without incoming messages) of ``obs``."""
-    return obs[..., obs.shape[-1] - cfg.env_obs_dim(group):]
+    """The flat env observation (``[pos, vision]``, without incoming messages) of ``obs`` ``[T, n_g, D]``.
+
+    ``D`` must be ``cfg.env_obs_dim(group)``, plus ``n_agents - 1`` incoming messages of one width if the set
+    has comm already: a set recorded under another config (vision, teams, own-cell fire) is refused, not cut
+    to the wrong features."""
+    env, n, others = cfg.env_obs_dim(group), cfg.teams[group], cfg.n_agents - 1
+    width = obs.shape[-1]
+    extra = width - env
+    if obs.dim() < 2 or obs.shape[-2] != n or extra < 0 or (extra and (not others or extra % others)):
+        raise InputError(
+            f"({group!r}, 'observation') has shape {tuple(obs.shape)}, which no observation of this env "
+            f"config has: expected [T, {n}, {env}] (the env part: {cfg.family} "
+            f"{cfg.map_size}x{cfg.map_size}, teams {cfg.teams}, vision {cfg.vision}), or [T, {n}, {env} + "
+            f"{others} x message width] with comm; were the demos recorded for another preset or override?")
+    return obs[..., width - env:]
 
 
 def kmeans_messages(demos: TensorDictBase, cfg: EnvConfig, comm_size: int = PAPER_COMM_SIZE, *, seed: int = 0,

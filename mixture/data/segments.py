@@ -28,6 +28,8 @@ the segment within its episode; consecutive segments of an episode are consecuti
 
 from __future__ import annotations
 
+import numbers
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import (
@@ -48,6 +50,12 @@ SEGMENT_KEY = ("collector", "segment")
 __all__ = ["MASK_KEY", "SEGMENT_KEY", "SEG_LEN", "iter_segments", "segment_buffer", "split_segments"]
 
 
+def _positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise InputError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
 def split_segments(demos: TensorDictBase, seg_len: int = SEG_LEN) -> TensorDictBase:
     """Cut a flat demo set ``[T]`` into MixTURE's segments ``[n_seg, seg_len]``.
 
@@ -57,6 +65,7 @@ def split_segments(demos: TensorDictBase, seg_len: int = SEG_LEN) -> TensorDictB
     """
     if demos.batch_dims != 1:
         raise InputError(f"split_segments needs a flat [T] demo set, got batch {tuple(demos.batch_size)}")
+    seg_len = _positive_int(seg_len, "seg_len")
     lengths = episode_lengths(demos)
     ep_start = torch.cumsum(lengths, 0) - lengths
     n_seg_ep = (lengths + seg_len - 1) // seg_len  # segments per episode
@@ -85,9 +94,12 @@ def segment_buffer(demos: TensorDictBase, seg_len: int = SEG_LEN, batch_size: in
 
     ``aligned=True``: the items are :func:`split_segments`, drawn without replacement (``for mb in rb:``
     walks one epoch; ``shuffle=False`` keeps dataset order). ``aligned=False``: a ``SliceSampler`` over the
-    flat transitions (random 8-step windows inside episodes, with replacement; ``rb.sample()``).
+    flat transitions (random 8-step windows inside episodes, with replacement; ``rb.sample()``): TorchRL's
+    sampler draws an episode uniformly, then a window in it, so a transition of a short episode is drawn
+    more often than one of a long episode, and the first / last steps of a long one less than its middle.
     ``seed`` seeds the sampler (``torch.Generator``).
     """
+    seg_len, batch_size = _positive_int(seg_len, "seg_len"), _positive_int(batch_size, "batch_size")
     gen = torch.Generator().manual_seed(int(seed)) if seed is not None else None
     if aligned:
         segs = split_segments(demos, seg_len)

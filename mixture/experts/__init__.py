@@ -32,6 +32,11 @@ from .fire import VARIANTS, FireExpert
 from .policy import ExpertPolicy, build_core
 from .predator import PredatorExpert
 
+# The version of what the experts (and the envs they act in) record: bump it whenever a change alters the
+# demonstrations generated for a preset and seed. The trainer's demo cache ($MIXTURE_CACHE/demos) is keyed
+# by it, so a set cached by older code is not reused after such a change.
+DEMO_VERSION = 1
+
 
 def _config_of(env) -> EnvConfig:
     if isinstance(env, EnvConfig):
@@ -101,4 +106,5 @@ def _joint_groups(env, cfg: EnvConfig) -> tuple[str, ...]:
     return tuple(folded)
 
 
-__all__ = ["make_expert", "ExpertPolicy", "PredatorExpert", "FireExpert", "explore_actions", "VARIANTS"]
+__all__ = ["make_expert", "ExpertPolicy", "PredatorExpert", "FireExpert", "explore_actions", "VARIANTS",
+           "DEMO_VERSION"]

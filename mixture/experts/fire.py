@@ -82,6 +82,13 @@ class FireExpert:
             raise InputError(f"unknown FireCommander expert variant {variant!r}; "
                              f"allowed: {', '.join(VARIANTS)}")
         self.N, self.v = int(map_size), int(vision)
+        if self.v < 1:
+            # the strip a move reveals lies at distance v + 1 = 1, inside the Chebyshev-1 cells the score
+            # leaves out: every joint move would score 0 and only the 1e-6 tie-breaker would steer
+            # (measured: fc-5x5 3 % and fc-10x10 0 % of episodes finished at vision 0)
+            raise InputError(f"the FireCommander expert needs vision >= 1, got vision={vision} (its "
+                             "perception score leaves out the cells within Chebyshev 1 of a perception "
+                             "agent, which at vision 0 is every cell a move reveals)")
         self.n_perception, self.n_action = int(n_perception), int(n_action)
         self.variant = variant
         self.rng = rng if rng is not None else np.random.default_rng()

@@ -43,6 +43,7 @@ from mixture.envs.episodes import first_episodes
 from mixture.envs.presets import PAPER_COMM_SIZE, resolve
 from mixture.envs.rng import stream_seed
 from mixture.errors import InputError
+from mixture.experts import DEMO_VERSION
 from mixture.modules import (
     GAILReward,
     RewardNormalizer,
@@ -155,6 +156,7 @@ def obtain_demos(cfg: TrainConfig, overrides: dict, progress: bool = False, log=
     name = f"{cfg.env}{'_' + tag if tag else ''}_t{timesteps}_s{seed}"
     if comm:
         name += f"_comm{comm}{'null' if overrides.get('null_message') else ''}"
+    name += f"_v{DEMO_VERSION}"  # sets cached by code that recorded other demonstrations are not reused
     path = demo_cache_dir() / name
     stale = False
     if path.exists():

@@ -25,6 +25,7 @@ from mixture.data import (
 )
 from mixture.data import demos as demos_mod
 from mixture.envs import list_presets, make, resolve
+from mixture.errors import InputError
 
 PRESETS = list_presets()
 
@@ -401,3 +402,14 @@ def test_metadata_without_a_newer_field_reads_it_as_its_default(tmp_path):
     check_compatible(meta, None, resolve("fc-5x5"))  # no error
     with pytest.raises(DatasetError, match="own_cell_fire: dataset False, env True"):
         check_compatible(meta, None, resolve("fc-5x5", own_cell_fire=True))
+
+
+def test_load_ignore_names_are_checked_and_the_error_names_them(saved_pp):
+    env = make("pp-5x5", num_envs=2, max_steps=30)
+    with pytest.raises(DatasetError, match=r"max_steps: dataset \d+, env 30 .*ignore=\('max_steps',\)"):
+        load_demos(saved_pp, env)
+    load_demos(saved_pp, env, ignore=("max_steps",))  # what the error says works
+    with pytest.raises(InputError, match=r"unknown field\(s\) 'team'; allowed: preset, family, teams"):
+        load_demos(saved_pp, env, ignore=("team",))
+    with pytest.raises(InputError, match="unknown field"):
+        load_demos(saved_pp, env, ignore="max_step")  # a typo was a silent no-op (substring match)

@@ -16,6 +16,7 @@ from mixture.data.kmeans_comm import (
     receiver_senders,
 )
 from mixture.envs import list_presets, make, resolve
+from mixture.errors import InputError
 
 
 def test_kmeans_recovers_separated_blobs():
@@ -126,3 +127,24 @@ def test_comm_set_loads_on_comm_env(tmp_path, pcp_comm_demos):
     td = load_demos(path, env)
     for g in ("predator", "capture"):
         assert td[g, "observation"].shape[-1] == env.observation_spec[g, "observation"].shape[-1]
+
+
+@pytest.mark.parametrize("other", [dict(preset="pp-5x5", vision=1), dict(preset="pp-5x5", n_predator=4),
+                                   dict(preset="pcp-5x5")])
+def test_add_comm_refuses_a_config_the_demos_were_not_recorded_for(pp_demos, other):
+    """pp-5x5's predator observation is [pos(2), vision(0)] = 5 wide (3 channels x 1 cell); a config that
+    reads another width or team size would cut the wrong features (or keep them all) without a word."""
+    preset = other.pop("preset")
+    cfg = resolve(preset, **other)
+    with pytest.raises(InputError, match=r"\('predator', 'observation'\) has shape \(\d+, 3, 5\).*another "
+                                         r"preset"):
+        add_comm(pp_demos, cfg, 4)
+    with pytest.raises(InputError, match="another preset"):
+        kmeans_messages(pp_demos, cfg, 4)
+
+
+def test_add_comm_accepts_a_set_with_comm_already(pcp_comm_demos):
+    cfg = resolve("pcp-5x5")
+    again = add_comm(pcp_comm_demos, cfg, 26, messages={g: pcp_comm_demos[g, "message"] for g in cfg.groups})
+    for g in cfg.groups:
+        torch.testing.assert_close(again[g, "observation"], pcp_comm_demos[g, "observation"])

@@ -80,3 +80,11 @@ def test_slice_sampler_segments(fixture, request):
         assert torch.equal(mb["is_init"][r, :k], demos["is_init"][idx[r, :k]])
     for g in ("predator",):
         assert mb[g, "observation"].shape[:3] == (32, 8, demos[g, "observation"].shape[1])
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, True])
+def test_bad_segment_length_or_batch_is_named(pp_demos, bad):
+    with pytest.raises(ValueError, match=rf"seg_len must be a positive integer, got {bad!r}"):
+        split_segments(pp_demos, bad)
+    with pytest.raises(ValueError, match=rf"batch_size must be a positive integer, got {bad!r}"):
+        segment_buffer(pp_demos, 8, bad)

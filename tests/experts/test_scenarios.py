@@ -282,3 +282,12 @@ def test_nearby_fire_variants():
 def test_unknown_variant_is_rejected():
     with pytest.raises(ValueError, match="variant"):
         make_expert("fc-5x5", variant="fixed")
+
+
+@pytest.mark.parametrize("preset", ["fc-5x5", "fc-human-easy"])
+def test_fire_expert_refuses_vision_0(preset):
+    """At vision 0 every cell a move reveals is within Chebyshev 1 of its perception agent, which the score
+    leaves out: the expert would only follow its tie-breaker (3 % of fc-5x5 episodes finished)."""
+    with pytest.raises(ValueError, match=r"vision >= 1, got vision=0"):
+        make_expert(resolve(preset, vision=0))
+    make_expert(resolve(preset, vision=1))  # the presets' own vision stays accepted

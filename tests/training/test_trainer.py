@@ -295,6 +295,23 @@ def test_a_damaged_cached_dataset_is_regenerated(tmp_path, monkeypatch):
     load_demos(path)  # the cache is whole again
 
 
+
+def test_a_dataset_cached_by_other_expert_code_is_not_reused(tmp_path, monkeypatch):
+    """The cache is keyed by mixture.experts.DEMO_VERSION: after a change that alters the demonstrations
+    (and bumps it) the set is generated again instead of silently reused."""
+    from mixture.training import trainer as trainer_mod
+
+    monkeypatch.setenv("MIXTURE_CACHE", str(tmp_path / "cache"))
+    cfg = make_config("pp-5x5", "mixture", demo_timesteps=200)
+    logs = []
+    trainer_mod.obtain_demos(cfg, {}, log=logs.append)
+    trainer_mod.obtain_demos(cfg, {}, log=logs.append)
+    assert sum("generating" in m for m in logs) == 1  # the second call reads the cache
+    monkeypatch.setattr(trainer_mod, "DEMO_VERSION", trainer_mod.DEMO_VERSION + 1)
+    trainer_mod.obtain_demos(cfg, {}, log=logs.append)
+    assert sum("generating" in m for m in logs) == 2
+    assert len(list((tmp_path / "cache" / "demos").iterdir())) == 2
+
 def _override_value(name):
     default = getattr(make_config("fc-5x5", "mixture"), name)
     if name == "frames_per_batch":

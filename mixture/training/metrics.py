@@ -10,7 +10,22 @@ import math
 import numbers
 from pathlib import Path
 
+from mixture.errors import InputError
 from mixture.training.checkpoint import atomic_write_text
+
+_BACKEND_PACKAGES = {"tensorboard": ("tensorboard", "pip install tensorboard"),
+                     "wandb": ("wandb", "pip install 'mixture[wandb]'")}
+
+
+def require_backend(backend: str) -> None:
+    """Refuse, before any training, a logger whose package is not installed (TorchRL imports it lazily, at
+    the first logged row)."""
+    import importlib.util
+
+    if backend in _BACKEND_PACKAGES:
+        package, install = _BACKEND_PACKAGES[backend]
+        if importlib.util.find_spec(package) is None:
+            raise InputError(f"logger {backend!r} needs the {package!r} package: {install} (or --logger csv)")
 
 
 class MetricsLog:
@@ -30,6 +45,7 @@ class MetricsLog:
         if self.path.exists():
             self.rows = read_metrics(self.path)
         self.backend_name = backend
+        require_backend(backend)
         self.config = config
         self.exp_name = exp_name
         self._backend = None

@@ -65,7 +65,7 @@ from mixture.training.ensemble import (
     stack_optimizer_states,
 )
 from mixture.training.evaluation import episode_stats, evaluate, make_policy_env
-from mixture.training.metrics import MetricsLog
+from mixture.training.metrics import MetricsLog, require_backend
 from mixture.training.stats import bootstrap_iqm, iqm
 
 #: keys of :func:`~mixture.envs.rng.stream_seed`: seed ``s``'s training envs are seeded
@@ -228,6 +228,7 @@ class Trainer:
         self.cfg = self.cfgs[0]
         self.log = log
         self.progress = progress
+        require_backend(cfg.logger)  # before the demonstrations are generated, not at the first logged row
         torch.set_num_threads(cfg.threads)
         self.algo = get_algorithm(cfg.algo)
         self.overrides = env_overrides(cfg)

@@ -276,3 +276,25 @@ def test_plot_and_eval_refuse_a_run_given_twice_and_plot_checks_its_out_first(tm
     assert main(["train", "--env", "pp-5x5", "--iterations", "1", "--out", str(tmp_path / "r"),
                  "--plot", str(tmp_path / "c.txt"), "--no-progress"]) == 2
     assert "--plot: " in capsys.readouterr().err and not (tmp_path / "r").exists()  # nothing trained
+
+
+@pytest.mark.parametrize("backend, install", [("tensorboard", "pip install tensorboard"),
+                                              ("wandb", "pip install 'mixture\\[wandb\\]'")])
+def test_a_logger_whose_package_is_missing_is_refused_before_training(tmp_path, monkeypatch, capsys, backend,
+                                                                     install):
+    """TorchRL imports the backend at the first logged row: a missing package crashed after the demos and the
+    first iteration, with a traceback."""
+    import importlib.util
+
+    from mixture.cli import main
+    from mixture.training.metrics import MetricsLog
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == backend else real(name, *a))
+    with pytest.raises(InputError, match=rf"logger '{backend}' needs the '{backend}' package: {install}"):
+        MetricsLog(tmp_path / "m.csv", backend=backend)
+    assert main(["train", "--env", "pp-5x5", "--iterations", "1", "--out", str(tmp_path / "r"),
+                 "--logger", backend, "--no-progress"]) == 2
+    assert f"logger '{backend}' needs" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "metrics.csv").exists()

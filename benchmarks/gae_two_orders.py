@@ -18,7 +18,6 @@ import sys
 import tempfile
 
 import torch
-from tensordict import TensorDict
 from torchrl.objectives.value.functional import generalized_advantage_estimate
 
 from mixture.cli import build_parser
@@ -48,16 +47,7 @@ def main() -> None:
         ppo = tr.loss.ppo
         one_call = ppo.compute_advantage(data.clone())
         keys = ppo.tensor_keys
-        nxt = TensorDict(batch_size=data.batch_size)  # the next-step critic input compute_advantage builds
-        for g in ppo.spec.groups:
-            nxt.set((g, "observation"), data["next", g, "observation"])
-            ends = ppo._flag(data, g, keys.done, data.get((g, keys.action)).shape + (1,)).squeeze(-1)
-            ends = torch.cat([ends[..., :-1, :], torch.ones_like(ends[..., -1:, :])], dim=-2)
-            leaves = {"action": keys.action, "message": keys.message} if ppo.spec.comm_size else {
-                "action": keys.action}
-            for name, leaf in leaves.items():
-                a = data.get((g, leaf))
-                nxt.set((g, name), torch.where(ends, a, torch.cat([a[..., 1:, :], a[..., -1:, :]], dim=-2)))
+        nxt = ppo._next_critic_input(data)  # what compute_advantage evaluates at s_{t+1}
         v_now = ppo.critic(ppo._critic_input(data, "gae_two_orders"))
         v_next = ppo.critic(nxt)  # the second call: another within-class order
         for g in ppo.spec.groups:

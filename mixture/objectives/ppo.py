@@ -209,18 +209,7 @@ class PPOLoss(LossMaskKey, LossModule):
             raise InputError("compute_advantage needs a [*E, T] batch with time as the last dim")
         keys = self.tensor_keys
         cur = self._critic_input(td, "PPOLoss.compute_advantage")
-        nxt = TensorDict(batch_size=td.batch_size, device=td.device)
-        for g in self.spec.groups:
-            nxt.set((g, "observation"), require(td, ("next", g, "observation"), "PPOLoss.compute_advantage"))
-            # a_{t+1}; a_t where it is unknown: the row's last step, and a step that ends its episode
-            shape = td.get((g, keys.action)).shape + (1,)  # present: _critic_input checked
-            ends = self._flag(td, g, keys.done, shape).squeeze(-1)
-            ends = torch.cat([ends[..., :-1, :], torch.ones_like(ends[..., -1:, :])], dim=-2)
-            leaves = {"action": keys.action, "message": keys.message} if self.spec.comm_size else {
-                "action": keys.action}
-            for name, leaf in leaves.items():
-                a = td.get((g, leaf))
-                nxt.set((g, name), torch.where(ends, a, torch.cat([a[..., 1:, :], a[..., -1:, :]], dim=-2)))
+        nxt = self._next_critic_input(td)
         # V(s_t) and V(s_{t+1}) in one critic call: the critic draws one within-class order per call, so two
         # calls would give delta_t's V(s_{t+1}) and step t+1's baseline different orders and the V terms of
         # GAE would not cancel (the original evaluates the rollout's values once)
@@ -248,6 +237,23 @@ class PPOLoss(LossMaskKey, LossModule):
             td.set((g, keys.value_target), target.movedim(-2, -3))
             td.set((g, keys.value), value)
         return td
+
+    def _next_critic_input(self, td: TensorDictBase) -> TensorDictBase:
+        """The critic's inputs at ``s_{t+1}`` of a ``[*E, T]`` batch: the next observations and ``a_{t+1}``
+        (``a_t`` where it is unknown: the row's last step, and a step that ends its episode)."""
+        keys = self.tensor_keys
+        nxt = TensorDict(batch_size=td.batch_size, device=td.device)
+        for g in self.spec.groups:
+            nxt.set((g, "observation"), require(td, ("next", g, "observation"), "PPOLoss.compute_advantage"))
+            shape = require(td, (g, keys.action), "PPOLoss.compute_advantage").shape + (1,)
+            ends = self._flag(td, g, keys.done, shape).squeeze(-1)
+            ends = torch.cat([ends[..., :-1, :], torch.ones_like(ends[..., -1:, :])], dim=-2)
+            leaves = {"action": keys.action, "message": keys.message} if self.spec.comm_size else {
+                "action": keys.action}
+            for name, leaf in leaves.items():
+                a = td.get((g, leaf))
+                nxt.set((g, name), torch.where(ends, a, torch.cat([a[..., 1:, :], a[..., -1:, :]], dim=-2)))
+        return nxt
 
     def _critic_input(self, td: TensorDictBase, what: str) -> TensorDictBase:
         """The critic's inputs under its own key names, read from the configured ``action`` / ``message``

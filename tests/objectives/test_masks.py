@@ -24,6 +24,18 @@ BIAS = {"perception": [0.0, 1.0, -1.0, 0.5, 2.0], "action": [1.0, 0.0, 0.0, -2.0
 MASK = torch.tensor([[True, True, True, False], [True, True, False, False]])
 
 
+def _nll(spec, demo, mask) -> float:
+    """A plain-Python mean of -log p (the constant heads' ``BIAS``) over the steps ``mask`` selects, summed
+    over agents."""
+    total = 0.0
+    for g, n in spec.teams.items():
+        logp = log_softmax(BIAS[g])
+        for i in range(n):
+            acts = demo[g, "action"][..., i][mask].tolist()
+            total += -sum(logp[a] for a in acts) / len(acts)
+    return total
+
+
 def test_bc_ignores_padded_steps(fc_spec):
     policy = make_policy(fc_spec, H, "attention")
     constant_heads(policy, BIAS)
@@ -33,13 +45,7 @@ def test_bc_ignores_padded_steps(fc_spec):
     for g in fc_spec.groups:  # padding: the least likely action everywhere
         worst = min(range(len(BIAS[g])), key=lambda a: BIAS[g][a])
         demo[g, "action"][~MASK] = worst
-    expected = 0.0
-    for g, n in fc_spec.teams.items():
-        logp = log_softmax(BIAS[g])
-        for i in range(n):
-            acts = demo[g, "action"][..., i][MASK].tolist()
-            expected += -sum(logp[a] for a in acts) / len(acts)
-    assert BCLoss(policy)(demo)["loss_bc"].item() == pytest.approx(expected, rel=1e-5)
+    assert BCLoss(policy)(demo)["loss_bc"].item() == pytest.approx(_nll(fc_spec, demo, MASK), rel=1e-5)
 
 
 def test_mim_ignores_padded_steps(fc_spec):
@@ -98,14 +104,8 @@ def test_torchrl_loss_mask_key_names_the_mask_or_turns_it_off(fc_spec):
     demo = make_batch(fc_spec, (2, 4), H, training=False)
     del demo["perception", "rhs"], demo["action", "rhs"]
 
-    def nll(mask):  # a plain-Python mean of -log p over the steps mask selects, summed over agents
-        total = 0.0
-        for g, n in fc_spec.teams.items():
-            logp = log_softmax(BIAS[g])
-            for i in range(n):
-                acts = demo[g, "action"][..., i][mask].tolist()
-                total += -sum(logp[a] for a in acts) / len(acts)
-        return total
+    def nll(mask):
+        return _nll(fc_spec, demo, mask)
 
     for g in fc_spec.groups:
         worst = min(range(len(BIAS[g])), key=lambda a: BIAS[g][a])
